@@ -4,8 +4,9 @@
 Runs scenes/lid_driven_cavity_2d.toml (unit square, lid 1 m/s, nu = 0.01) to --end-time, samples u on
 x = 0.5 and v on y = 0.5 by SPH interpolation (first-order MLS, warpsph.sampling.cavity_centerline_profiles;
 the Shepard average is printed too), prints RMS and max error over Ghia's interior points
-(in units of the lid speed U = 1) and the kinetic-energy change over the last second (steadiness),
-and writes a plot (optional extra `plot`).
+(in units of the lid speed U = 1), the kinetic-energy change over the last second (steadiness) and
+the particles' velocity scatter about the local mean flow (warpsph.sampling.velocity_scatter, the
+noise that governs the error at h = 4r), and writes a plot (optional extra `plot`).
 
   python scripts/validate_cavity.py --end-time 30 --plot cavity_re100.png
   python scripts/validate_cavity.py --set fluid.vorticity=\\"micropolar\\"
@@ -23,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
-from warpsph.sampling import cavity_centerline_profiles  # noqa: E402
+from warpsph.sampling import cavity_centerline_profiles, velocity_scatter  # noqa: E402
 
 
 def errors(samples):
@@ -61,6 +62,9 @@ def main() -> int:
     print(f"profiles averaged over {len(samples)} samples in the last {a.average:g} s")
     print(f"u on x=0.5: RMS {urms:.4f} U, max {umax:.4f} U;  v on y=0.5: RMS {vrms:.4f} U, max {vmax:.4f} U")
     print("  (Shepard-averaged profiles instead of MLS: u RMS {:.4f} U, max {:.4f} U; v RMS {:.4f} U, max {:.4f} U)".format(*errors(shepard)))
+    f, h = sim.fluid_numpy(), sim.model.support_radius
+    noise = velocity_scatter(f["position"], f["velocity"], mass=f["mass"], density=f["density"], h=h, dimension=2, lo=(h, h), hi=(1 - h, 1 - h))
+    print(f"particle velocity scatter about the local linear fit (farther than h from the walls, at the end): {noise:.4f} U")
     if a.plot:
         import matplotlib
 

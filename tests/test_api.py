@@ -228,3 +228,27 @@ def test_interpolation_next_to_a_wall(order):
     else:
         bias = (out - exact) / (3.0 * r)
         assert np.all(bias[:3] > 0.04) and bias.max() < 1.0 and np.abs(bias[3:]).max() < 1e-6, bias
+
+
+def test_velocity_scatter_is_zero_for_linear_flow_and_measures_added_noise():
+    """velocity_scatter(...) = RMS_i |v_i - MLS_i|, the fit of i's neighbours (i left out). On a jittered
+    2r lattice (jitter 0.3 r) it is 0 for the linear field v = (2 y + 1, -x, 0) (MLS is exact for linear
+    fields; float64 1e-9) and, with independent Gaussian noise of standard deviation s per component added,
+    it is sqrt(2 (1 + sum_j c_j^2)) s >= sqrt(2) s, where c_j are the fit's weights (sum c_j = 1, about 12
+    neighbours: sum c_j^2 ~ 0.1..0.3): inside [1.0, 1.25] sqrt(2) s over ~2000 particles (sampling error
+    of the RMS ~ 1 %)."""
+    from warpsph.sampling import velocity_scatter
+
+    rng = np.random.default_rng(3)
+    r = 0.01
+    g = np.arange(r, 100 * r, 2 * r)
+    X, Y = np.meshgrid(g, g)
+    x = np.c_[X.ravel(), Y.ravel(), 0 * X.ravel()]
+    x[:, :2] += rng.uniform(-0.3 * r, 0.3 * r, size=(len(x), 2))
+    v = np.c_[2 * x[:, 1] + 1, -x[:, 0], 0 * x[:, 0]]
+    kw = dict(mass=0.4, density=np.full(len(x), 1000.0), h=4 * r, dimension=2, lo=(4 * r, 4 * r), hi=(0.96, 0.96))
+    assert velocity_scatter(x, v, **kw) < 1e-9
+    s = 0.01
+    noisy = v + np.c_[rng.normal(0, s, size=(len(x), 2)), np.zeros(len(x))]
+    ratio = velocity_scatter(x, noisy, **kw) / (np.sqrt(2) * s)
+    assert 1.0 <= ratio <= 1.25, ratio

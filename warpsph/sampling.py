@@ -27,17 +27,53 @@ def interpolate(points, positions, values, *, mass, density, h: float, dimension
     for k, p in enumerate(points):
         r = np.linalg.norm(x - p, axis=1)
         near = r < h
-        w = vol[near] * cubic_w_numpy(r[near], h, dimension)
-        if w.sum() <= 0:
-            continue
-        out[k] = np.tensordot(w, f[near], axes=(0, 0)) / w.sum()
-        if order == 1:
-            basis = np.c_[np.ones(near.sum()), (x[near] - p)[:, :dimension] / h]  # scaled for conditioning
-            moment = (basis * w[:, None]).T @ basis
-            if np.linalg.cond(moment) < 1e8:
-                rhs = np.tensordot(basis * w[:, None], f[near], axes=(0, 0))
-                out[k] = np.linalg.solve(moment, rhs)[0]
+        out[k] = _fit(p, x[near], f[near], vol[near] * cubic_w_numpy(r[near], h, dimension), h, dimension, order)
     return out
+
+
+def _fit(p, x, f, w, h: float, dimension: int, order: int):
+    """Value at p of the weighted fit (order 0: Shepard average, 1: MLS linear) of values f (k, ...) at x
+    (k, 3) with weights w (k,); NaN without weight; order 1 falls back to 0 where x does not span d."""
+    if w.sum() <= 0:
+        return np.nan
+    value = np.tensordot(w, f, axes=(0, 0)) / w.sum()
+    if order == 1:
+        basis = np.c_[np.ones(len(x)), (x - p)[:, :dimension] / h]  # scaled for conditioning
+        moment = (basis * w[:, None]).T @ basis
+        if np.linalg.cond(moment) < 1e8:
+            value = np.linalg.solve(moment, np.tensordot(basis * w[:, None], f, axes=(0, 0)))[0]
+    return value
+
+
+def velocity_scatter(positions, velocities, *, mass, density, h: float, dimension: int, lo=None, hi=None) -> float:
+    """Particle velocity noise [m/s]: RMS over particles of |v_i - a_i|, where a_i is the first-order
+    MLS fit (as `interpolate(..., order=1)`) at x_i of the velocities of i's neighbours within h, i left
+    out. Zero for any linear velocity field; for a smooth flow it measures the scatter of the particles
+    about the local mean flow. Only particles inside the box [lo, hi] count (e.g. farther than h from
+    the walls); positions (n, 3) [m], velocities (n, 3) [m/s], mass scalar or (n,), density (n,)."""
+    x = np.asarray(positions, dtype=np.float64)
+    v = np.asarray(velocities, dtype=np.float64)
+    vol = np.broadcast_to(np.asarray(mass, dtype=np.float64), (len(x),)) / np.asarray(density, dtype=np.float64)
+    inside = np.ones(len(x), dtype=bool)
+    if lo is not None:
+        inside &= np.all(x[:, :dimension] >= np.asarray(lo, dtype=np.float64)[:dimension], axis=1)
+    if hi is not None:
+        inside &= np.all(x[:, :dimension] <= np.asarray(hi, dtype=np.float64)[:dimension], axis=1)
+    cells = np.floor(x[:, :dimension] / h).astype(np.int64)
+    buckets: dict = {}
+    for i, c in enumerate(map(tuple, cells)):
+        buckets.setdefault(c, []).append(i)
+    offsets = np.stack(np.meshgrid(*[[-1, 0, 1]] * dimension, indexing="ij"), -1).reshape(-1, dimension)
+    squares = []
+    for i in np.flatnonzero(inside):
+        cand = np.array([j for o in offsets for j in buckets.get(tuple(cells[i] + o), ())])
+        r = np.linalg.norm(x[cand] - x[i], axis=1)
+        near = (r < h) & (cand != i)
+        j = cand[near]
+        fit = _fit(x[i], x[j], v[j], vol[j] * cubic_w_numpy(r[near], h, dimension), h, dimension, 1)
+        if np.all(np.isfinite(fit)):
+            squares.append(np.sum((v[i] - fit) ** 2))
+    return float(np.sqrt(np.mean(squares))) if squares else float("nan")
 
 
 def cavity_centerline_profiles(sim, order: int = 1):
