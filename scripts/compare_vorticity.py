@@ -70,17 +70,18 @@ def run_cavity(method: str, end_time: float, radius: float):
     return sim, wall
 
 
-def run_taylor_green(method: str, end_time: float, n: int = 40, nu: float = 0.01, speed: float = 0.1):
-    """Unit-period Taylor-Green vortex u = U (sin kx cos ky, -cos kx sin ky), k = 2 pi."""
+def run_taylor_green(method: str, end_time: float, n: int = 40, nu: float = 0.01, speed: float = 0.1, extra=()):
+    """Unit-period Taylor-Green vortex u = U (sin kx cos ky, -cos kx sin ky), k = 2 pi. A periodic box is a
+    confined flow: the DFSPH solve runs with tension (signed residuals about the box's mean density)."""
     r = 1.0 / (2 * n)
     data = {
         "simulation": {"dimension": 2, "particle_radius": r, "gravity": [0, 0], "end_time": end_time, "fps": 20, "dt_max": 0.01},
         "domain": {"min": [0, 0], "max": [1, 1], "periodic": ["x", "y"]},
-        "solver": {"name": "dfsph"},
+        "solver": {"name": "dfsph", "tension": True, "relaxation": 0.5},
         "fluid": {"viscosity": nu},
         "fluid_blocks": [{"min": [0, 0], "max": [1, 1]}],
     }
-    data = warpsph.scene.apply_overrides(data, SETTINGS[method], None)
+    data = warpsph.scene.apply_overrides(data, SETTINGS[method] + list(extra), None)
     sim = warpsph.Simulation(warpsph.parse_scene(data))
     x = sim.fluid_numpy()["position"]
     k = 2 * math.pi
@@ -93,6 +94,18 @@ def run_taylor_green(method: str, end_time: float, n: int = 40, nu: float = 0.01
         sim.set_fluid_numpy(angular_velocity=0.5 * curl)  # spin starts at half the vorticity (rigid-rotation equilibrium)
     sim.run()
     return sim
+
+
+def exact_energy(t: float, nu: float = 0.01) -> float:
+    """Analytic Taylor-Green kinetic energy ratio E/E0 = exp(-16 pi^2 nu t) (unit period)."""
+    return math.exp(-16 * math.pi**2 * nu * t)
+
+
+def taylor_green_energy(sim, t: float) -> float:
+    """E/E0 of a Taylor-Green run at the output frame nearest to time t [s]."""
+    d = sim.frame_diagnostics
+    frame = min(d, key=lambda row: abs(row["time"] - t))
+    return frame["kinetic_energy"] / d[0]["kinetic_energy"]
 
 
 def main() -> int:
@@ -109,19 +122,22 @@ def main() -> int:
         d = sim.frame_diagnostics
         met = cavity_metrics(sim)
         tg = run_taylor_green(m, a.tg_time)
-        e0 = tg.frame_diagnostics[0]["kinetic_energy"]
-        exact = math.exp(-16 * math.pi**2 * 0.01 * tg.time)
-        rows.append((m, d[-1]["kinetic_energy"], d[-1]["enstrophy"], met, wall,
-                     tg.frame_diagnostics[-1]["kinetic_energy"] / e0, exact, tg.frame_diagnostics[-1]["enstrophy"] / tg.frame_diagnostics[0]["enstrophy"]))
+        rows.append((m, d[-1]["kinetic_energy"], d[-1]["enstrophy"], met, wall, taylor_green_energy(tg, 0.5 * a.tg_time),
+                     taylor_green_energy(tg, a.tg_time), tg.frame_diagnostics[-1]["enstrophy"] / tg.frame_diagnostics[0]["enstrophy"]))
         print(f"{m}: cavity done in {wall:.0f} s", flush=True)
     print(f"\nLid-driven cavity Re = 1000 at t = {a.cavity_time:g} s ({cavities['none'].model.fluid_count} particles); "
           f"Taylor-Green (nu = 0.01, U = 0.1, 40 x 40) at t = {a.tg_time:g} s\n")
-    print("| method | cavity KE [J] | cavity enstrophy | primary vortex centre | psi min | corner vortices psi (BL / BR) | wall s | TG E/E0 (exact) | TG enstrophy / initial |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for m, ke, ens, met, wall, tg_e, exact, tg_ens in rows:
+    half, full = 0.5 * a.tg_time, a.tg_time
+    print(f"| method | cavity KE [J] | cavity enstrophy | primary vortex centre | psi min | corner vortices psi (BL / BR) | wall s | "
+          f"TG E/E0 at {half:g} s (exact {exact_energy(half):.3f}) | at {full:g} s (exact {exact_energy(full):.3f}) | TG enstrophy / initial |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for m, ke, ens, met, wall, tg_half, tg_full, tg_ens in rows:
         cx, cy = met["primary_centre"]
         print(f"| {m} | {ke:.2f} | {ens:.1f} | ({cx:.3f}, {cy:.3f}) | {met['primary_psi']:.4f} | "
-              f"{met['bottom_left']:.2e} / {met['bottom_right']:.2e} | {wall:.0f} | {tg_e:.3f} ({exact:.3f}) | {tg_ens:.3f} |")
+              f"{met['bottom_left']:.2e} / {met['bottom_right']:.2e} | {wall:.0f} | {tg_half:.3f} | {tg_full:.3f} | {tg_ens:.3f} |")
+    tg = run_taylor_green("none", a.tg_time, extra=['fluid.viscosity_operator="consistent"'])
+    print(f"\nclassical SPH with fluid.viscosity_operator = \"consistent\": TG E/E0 {taylor_green_energy(tg, half):.3f} at {half:g} s, "
+          f"{taylor_green_energy(tg, full):.3f} at {full:g} s")
     if a.figure:
         import matplotlib
 

@@ -462,3 +462,8 @@ def test_scene_reference_covers_every_table():
     for word in ("## `[simulation]`", "`particle_radius`", "`[[walls]]`", "`[solver]` name = \"wcsph\"",
                  "`speed_of_sound`", "`[fluid.micropolar]`", "`transfer_coefficient`", "`max_density_error_abort`"):
         assert word in ref, word
+
+
+def test_unknown_viscosity_operator(tmp_path):
+    text = edit(DAMBREAK, "viscosity = 0.01", 'viscosity = 0.01\nviscosity_operator = "consistant"')
+    expect_error(tmp_path, text, "fluid.viscosity_operator", "got 'consistant' (did you mean 'consistent'?)")

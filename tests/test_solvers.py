@@ -34,3 +34,34 @@ def test_tension_solve_keeps_a_confined_box_incompressible():
     e = 0.5 * sim.model.particle_mass * (sim.fluid_numpy(refresh=False)["velocity"] ** 2).sum()
     assert worst < 0.01
     assert e <= e0
+
+
+def test_tension_solve_in_a_periodic_box_aims_at_the_mean_density():
+    """Inviscid Taylor-Green vortex u = U (sin kx cos ky, -cos kx sin ky), k = 2 pi, U = 0.1 m/s, in the
+    unit periodic box (40 x 40, no walls): the exact kinetic energy is constant. The strain of the flow
+    raises the kernel-sum density of the whole lattice above rho0 (measured +0.05 % by t = 0.2 s, +0.6 %
+    by 0.5 s) at a fixed volume, which no motion can undo; a density solve aimed at rho0 then runs to
+    max_iterations every step from t = 0.21 s and drains 88 % of the energy by t = 0.35 s (measured).
+    With tension the box's solve aims at the mean density: every step converges (< max_iterations)
+    and E/E0 >= 0.95 at t = 0.5 s (measured 0.974)."""
+    import math
+
+    sim = warpsph.Simulation(warpsph.parse_scene({
+        "simulation": {"dimension": 2, "particle_radius": 1.0 / 80, "gravity": [0, 0], "end_time": 0.5, "dt_max": 0.01},
+        "domain": {"min": [0, 0], "max": [1, 1], "periodic": ["x", "y"]},
+        "solver": {"name": "dfsph", "tension": True, "relaxation": 0.5},
+        "fluid": {"viscosity": 0.0},
+        "fluid_blocks": [{"min": [0, 0], "max": [1, 1]}],
+    }))
+    x = sim.fluid_numpy()["position"]
+    k = 2 * math.pi
+    v = np.zeros_like(x)
+    v[:, 0] = 0.1 * np.sin(k * x[:, 0]) * np.cos(k * x[:, 1])
+    v[:, 1] = -0.1 * np.cos(k * x[:, 0]) * np.sin(k * x[:, 1])
+    sim.set_fluid_numpy(velocity=v)
+    iterations = []
+    while sim.time < 0.5 - 1e-9:
+        iterations.append(sim.step(dt_limit=0.5 - sim.time).pressure_iterations)
+    e = np.sum(sim.fluid_numpy()["velocity"] ** 2) / np.sum(v**2)
+    assert max(iterations) < 100, iterations
+    assert e >= 0.95, e

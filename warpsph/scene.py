@@ -61,6 +61,9 @@ MATERIAL = (
     Param("rest_density", "float", 1000.0, 0.0, None, "kg/m^3", "rest density rho0", low_open=True),
     Param("viscosity", "float", 0.0, 0.0, None, "m^2/s", "kinematic viscosity nu"),
     Param("xsph", "float", 0.0, 0.0, 1.0, "1", "XSPH velocity smoothing coefficient"),
+    Param("viscosity_operator", "str", "standard", doc="discrete Laplacian of the viscosity: \"standard\" (METHODS.md, conserves momentum "
+          "pair by pair) or \"consistent\" (kernel-gradient corrected: exact for quadratic fields on a lattice, 20 x closer in disorder; not momentum-conserving)",
+          choices=("standard", "consistent")),
     Param("vorticity", "str", "none", doc="vorticity method; its options go in [fluid.<method>]",
           choices=tuple(VORTICITY_METHODS)),
 )
@@ -186,6 +189,7 @@ class MaterialConfig:
     xsph: float
     vorticity: str
     vorticity_options: dict
+    viscosity_operator: str = "standard"
     method_tables: dict = field(default_factory=dict)  # validated tables of the non-selected methods
 
 

@@ -82,7 +82,7 @@ class Simulation:
             raise WarpsphError(f"{scene.path}: fluid_blocks: the scene holds no fluid particles")
         fluid = scene.fluid
         forces = []
-        viscosity = ForceViscosity(viscosity=fluid.viscosity, xsph=fluid.xsph)
+        viscosity = ForceViscosity(viscosity=fluid.viscosity, xsph=fluid.xsph, operator=fluid.viscosity_operator)
         if viscosity.active():
             forces.append(viscosity)
         self.vorticity = None

@@ -1,9 +1,26 @@
-"""Laminar viscosity (Morris 1997 form, no-slip walls) and XSPH velocity smoothing, fused in one pass.
+"""Laminar viscosity with no-slip walls and XSPH velocity smoothing, fused in one pass.
+
+Two operators, chosen per fluid by `viscosity_operator`:
+- "standard" (METHODS.md): 2 (d + 2) nu sum_j V_j (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij. It
+  conserves linear and angular momentum pair by pair, but with h = 4r it is not consistent: on the
+  start lattice it gives 0.65 x the Laplacian of a shear flow and 1.97 x that of a strain, and on a
+  disordered particle set its per-particle error is several times the Laplacian itself.
+- "consistent": a kernel-gradient-corrected Laplacian (Fatehi & Manzari 2011 style):
+  nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji), w_ij = -2 V_j (x_ij . gradW_ij) /
+  (|x_ij|^2 + 0.01 h^2) >= 0, with G_i the corrected velocity gradient (exact for linear fields). It
+  is exact for quadratic velocity fields where a neighbourhood's second moment sum_j w_ij x_ij x_ij is
+  isotropic (lattices); on a lattice jittered by 0.3 r its RMS error is 3..14 % of the Laplacian,
+  against 90..900 % for the standard form (tests/test_viscosity.py). It gives up pairwise momentum
+  conservation, and costs one extra pass over the pairs (the gradient). Measured: the Taylor-Green
+  decay within 0.5 % of the analytic rate while the lattice holds (standard: 1.3 x too fast), but a
+  noisier and slightly weaker Re = 100 cavity (README, "Validation").
 
 No-slip walls follow Adami, Hu & Adams 2012: a wall particle b enters the viscous sum with the
 velocity 2 v_wall - v~_b, where v~_b = sum_i v_i W_ib / sum_i W_ib is the fluid velocity
 Shepard-interpolated at b. The velocity then equals v_wall on the wall surface itself (halfway
-between the fluid and the boundary layers), instead of at the boundary particles.
+between the fluid and the boundary layers), instead of at the boundary particles. With the consistent
+operator free-slip wall particles enter with v~_b itself (no shear across the wall); with the standard
+one they are left out.
 """
 from __future__ import annotations
 
@@ -43,6 +60,72 @@ def viscosity_xsph_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
 
 
 @wp.kernel
+def velocity_gradient_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
+                             wall_velocity: wp.array(dtype=wp.vec3), grad_v: wp.array(dtype=wp.mat33)):
+    """Corrected velocity gradient G_i = (sum_j V_j (v_j - v_i) (x) gradW_ij) M_i^-1 [1/s], with
+    M_i = sum_j V_j x_ji (x) gradW_ij (fluid and wall particles, walls at their viscous velocity):
+    G_i[c, k] = dv_c/dx_k, exact for linear fields. Where M_i is near-singular (a few isolated
+    neighbours) the uncorrected sum is kept."""
+    i = wp.tid()
+    vi = v[i]
+    m = wp.mat33(0.0)
+    g = wp.mat33(0.0)
+    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+        j = ctx.fluid_indices[n]
+        vol = ctx.mass / density[j]
+        m -= vol * wp.outer(ctx.fluid_x[n], ctx.fluid_grad[n])
+        g += vol * wp.outer(v[j] - vi, ctx.fluid_grad[n])
+    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        b = ctx.boundary_indices[n]
+        vol = ctx.boundary_psi[b] / ctx.rest_density
+        m -= vol * wp.outer(ctx.boundary_x[n], ctx.boundary_grad[n])
+        g += vol * wp.outer(wall_velocity[b] - vi, ctx.boundary_grad[n])
+    if ctx.dimension == 2:
+        m[2, 2] = 1.0
+    if wp.determinant(m) > 0.05:
+        g = g * wp.inverse(m)
+    grad_v[i] = g
+
+
+@wp.kernel
+def consistent_viscosity_xsph_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                                     density: wp.array(dtype=float), wall_velocity: wp.array(dtype=wp.vec3),
+                                     grad_v: wp.array(dtype=wp.mat33), nu: float, xsph_rate: float,
+                                     accel: wp.array(dtype=wp.vec3)):
+    """a_i += nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji),
+    w_ij = -2 V_j (x_ij . gradW_ij) / (|x_ij|^2 + 0.01 h^2)   (walls at their viscous velocity)
+    a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                   (XSPH as a rate, fluid only)."""
+    i = wp.tid()
+    vi = v[i]
+    gi = grad_v[i]
+    eps = 0.01 * ctx.kp.h * ctx.kp.h
+    lap = wp.vec3(0.0)
+    moment = float(0.0)
+    a = wp.vec3(0.0)
+    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+        j = ctx.fluid_indices[n]
+        xij = ctx.fluid_x[n]
+        vol = ctx.mass / density[j]
+        r2 = wp.dot(xij, xij)
+        w = -2.0 * vol * wp.dot(xij, ctx.fluid_grad[n]) / (r2 + eps)
+        lap += w * (v[j] - vi + gi * xij)
+        moment += w * r2
+        a += (xsph_rate * vol * ctx.fluid_w[n]) * (v[j] - vi)
+    if nu > 0.0:
+        for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+            b = ctx.boundary_indices[n]
+            xib = ctx.boundary_x[n]
+            vol = ctx.boundary_psi[b] / ctx.rest_density
+            r2 = wp.dot(xib, xib)
+            w = -2.0 * vol * wp.dot(xib, ctx.boundary_grad[n]) / (r2 + eps)
+            lap += w * (wall_velocity[b] - vi + gi * xib)
+            moment += w * r2
+        if moment > 0.0:
+            a += (nu * 2.0 * float(ctx.dimension) / moment) * lap
+    accel[i] = accel[i] + a
+
+
+@wp.kernel
 def scatter_fluid_velocity_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), weighted: wp.array(dtype=wp.vec3),
                                   weight: wp.array(dtype=float)):
     """weighted_b += v_i W_ib, weight_b += W_ib over every fluid-boundary pair (from the fluid side)."""
@@ -57,26 +140,36 @@ def scatter_fluid_velocity_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), w
 
 @wp.kernel
 def wall_velocity_kernel(ctx: SPHContext, weighted: wp.array(dtype=wp.vec3), weight: wp.array(dtype=float),
-                         wall_velocity: wp.array(dtype=wp.vec3)):
-    """Viscous velocity of wall particle b: 2 v_wall - v~_b on no-slip walls with fluid nearby, else v_wall."""
+                         free_slip_mirror: int, wall_velocity: wp.array(dtype=wp.vec3)):
+    """Viscous velocity of wall particle b with fluid nearby: 2 v_wall - v~_b on no-slip walls, v~_b on
+    free-slip walls when free_slip_mirror != 0; v_wall otherwise."""
     b = wp.tid()
     vw = ctx.boundary_velocity[b]
     out = vw
-    if ctx.boundary_noslip[b] > 0.0 and weight[b] > 0.0:
-        out = 2.0 * vw - weighted[b] / weight[b]
+    if weight[b] > 0.0:
+        if ctx.boundary_noslip[b] > 0.0:
+            out = 2.0 * vw - weighted[b] / weight[b]
+        elif free_slip_mirror != 0:
+            out = weighted[b] / weight[b]
     wall_velocity[b] = out
 
 
 class ForceViscosity:
-    """Laminar viscosity nu [m^2/s] with no-slip walls, plus XSPH smoothing with coefficient c (0..1)."""
+    """Laminar viscosity nu [m^2/s] with no-slip walls, plus XSPH smoothing with coefficient c (0..1);
+    operator "standard" or "consistent" (module docstring)."""
 
     name = "viscosity"
+    OPERATORS = ("standard", "consistent")
 
-    def __init__(self, *, viscosity: float, xsph: float):
+    def __init__(self, *, viscosity: float, xsph: float, operator: str = "standard"):
+        if operator not in self.OPERATORS:
+            raise ValueError(f"viscosity operator must be one of {', '.join(self.OPERATORS)}, not {operator!r}")
         self.nu = float(viscosity)
         self.xsph = float(xsph)
+        self.operator = operator
         self.explicit_nu = self.nu
         self._weighted = self._weight = self._wall_velocity = None
+        self._grad_v = None
 
     def active(self) -> bool:
         return self.nu > 0.0 or self.xsph > 0.0
@@ -94,12 +187,23 @@ class ForceViscosity:
             self._weight.zero_()
             wp.launch(scatter_fluid_velocity_kernel, dim=m.fluid_count, inputs=[solver.ctx, state.velocity],
                       outputs=[self._weighted, self._weight], device=m.device)
-            wp.launch(wall_velocity_kernel, dim=m.boundary_count, inputs=[solver.ctx, self._weighted, self._weight],
+            wp.launch(wall_velocity_kernel, dim=m.boundary_count,
+                      inputs=[solver.ctx, self._weighted, self._weight, int(self.operator == "consistent")],
                       outputs=[self._wall_velocity], device=m.device)
         return self._wall_velocity
 
     def apply(self, solver, state, accel, dt: float) -> None:
-        walls = self.wall_velocities(solver, state) if self.nu > 0.0 else solver.model.boundary_velocity
+        m = solver.model
+        walls = self.wall_velocities(solver, state) if self.nu > 0.0 else m.boundary_velocity
+        if self.operator == "consistent" and self.nu > 0.0:
+            if self._grad_v is None or self._grad_v.shape[0] != m.fluid_count:
+                self._grad_v = wp.zeros(m.fluid_count, dtype=wp.mat33, device=m.device)
+            wp.launch(velocity_gradient_kernel, dim=m.fluid_count, inputs=[solver.ctx, state.velocity, state.density, walls],
+                      outputs=[self._grad_v], device=m.device)
+            wp.launch(consistent_viscosity_xsph_kernel, dim=m.fluid_count,
+                      inputs=[solver.ctx, state.position, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph / dt],
+                      outputs=[accel], device=m.device)
+            return
         wp.launch(viscosity_xsph_kernel, dim=solver.model.fluid_count,
                   inputs=[solver.ctx, state.position, state.velocity, state.density, walls, self.nu, self.xsph / dt],
                   outputs=[accel], device=solver.model.device)

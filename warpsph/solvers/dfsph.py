@@ -24,7 +24,7 @@ PARAMETERS = (
     Param("min_divergence_iterations", "int", 2, 0, 1000, "", "minimum Jacobi iterations of the divergence solve (measured: 2 halves the cavity error of 1)"),
     Param("max_iterations", "int", 100, 1, 10000, "", "maximum Jacobi iterations per solve"),
     Param("divergence_solve", "bool", True, doc="run the divergence-free solve before the non-pressure forces"),
-    Param("tension", "bool", False, doc="allow negative pressure (confined flows without a free surface: cavities, periodic boxes); false: only compression is corrected"),
+    Param("tension", "bool", False, doc="confined flows without a free surface (cavities, periodic boxes): signed residuals, so negative pressure is allowed (in a fully periodic box without walls about the mean density); false: only compression above rho0 is corrected"),
     Param("relaxation", "float", 1.0, 0.05, 1.0, "1", "Jacobi relaxation of the stiffness update (0.5 is robust with tension)", low_open=False),
     Param("warm_start", "bool", True, doc="start each solve from half the previous step's stiffness, on compressed particles (measured: half is calm, all of it agitates a resting tank)"),
 )
@@ -32,9 +32,9 @@ PARAMETERS = (
 
 @wp.kernel
 def dfsph_density_factor_kernel(ctx: SPHContext, density: wp.array(dtype=float), factor: wp.array(dtype=float),
-                                neighbor_count: wp.array(dtype=int)):
+                                neighbor_count: wp.array(dtype=int), density_sum: wp.array(dtype=float)):
     """Density rho_i (as `density_kernel`), the DFSPH factor_i (module docstring) [kg^-2 m^8] and the
-    number of fluid + boundary neighbours, in one pass over the pairs."""
+    number of fluid + boundary neighbours, in one pass over the pairs; density_sum += rho_i."""
     i = wp.tid()
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     sum_grad = wp.vec3(0.0)
@@ -53,6 +53,7 @@ def dfsph_density_factor_kernel(ctx: SPHContext, density: wp.array(dtype=float),
     if denom > 1.0e-9:
         f = 1.0 / denom
     density[i] = rho
+    wp.atomic_add(density_sum, 0, rho)
     factor[i] = f
     neighbor_count[i] = (ctx.fluid_offsets[i + 1] - ctx.fluid_offsets[i]) + (ctx.boundary_offsets[i + 1] - ctx.boundary_offsets[i])
 
@@ -61,14 +62,22 @@ def dfsph_density_factor_kernel(ctx: SPHContext, density: wp.array(dtype=float),
 def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt: float, divergence: int,
                           min_neighbors: int, warm_scale: float, tension: int, relaxation: float,
+                          mean_reference: int, density_sum: wp.array(dtype=float), count: int,
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
     """Residual of one solve (compression only) and the stiffness increment that removes it.
 
     divergence = 1: residual dt D rho/Dt (0 for particles with fewer than min_neighbors neighbours);
     divergence = 0: residual rho_i + dt D rho/Dt - rho0. Without tension only compression counts
-    (residual clamped at 0: free surfaces); with tension (confined flows) the signed residual is
-    relaxed by `relaxation`. error_sum += |residual| as a fraction of rho0.
+    (residual clamped at 0: free surfaces). With tension (confined flows) the signed residual is
+    relaxed by `relaxation`. With mean_reference (tension in a fully periodic box without boundary
+    particles) the density solve's reference is the step's mean density density_sum / count instead
+    of rho0: there the fluid's volume is fixed exactly, so only density differences can be removed;
+    the mean's offset from rho0 is the kernel sum's bias on the strained particle arrangement
+    (measured 0.05 % after 0.2 s of a Taylor-Green vortex, 1 % after 0.6 s), which no motion removes,
+    and a solve aimed at it runs to max_iterations every step and drains the flow's energy. (With
+    walls the mean may drift as particles crowd a wall, so there rho0 stays the reference.)
+    error_sum += |residual| as a fraction of rho0.
     warm_scale > 0 (warm start): compressed particles restart from warm_scale x the previous stiffness
     instead (as SPlisHSPlasH does), others from 0.
     """
@@ -81,7 +90,10 @@ def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
             err = rate
         err = err * dt
     else:
-        err = density[i] + dt * rate - ctx.rest_density
+        reference = ctx.rest_density
+        if mean_reference != 0:
+            reference = density_sum[0] / float(count)
+        err = density[i] + dt * rate - reference
     if tension == 0:
         err = wp.max(err, 0.0)
     k = relaxation * err * factor[i] / (dt * dt)
@@ -136,6 +148,8 @@ class SolverDFSPH(SolverBase):
         self.neighbor_count = wp.zeros(n, dtype=int, device=dev)
         self.kappa_step = wp.zeros(n, dtype=float, device=dev)
         self.error_sum = wp.zeros(1, dtype=float, device=dev)
+        self.density_sum = wp.zeros(1, dtype=float, device=dev)
+        self.mean_reference = bool(self.options["tension"]) and model.boundary_count == 0 and all(p > 0.0 for p in model.period[: model.dimension])
         self.min_neighbors = 20 if model.dimension == 3 else 7
         self._last_dt = {"density": None, "divergence": None}
 
@@ -143,7 +157,8 @@ class SolverDFSPH(SolverBase):
         wp.launch(dfsph_residual_kernel, dim=self.model.fluid_count,
                   inputs=[self.ctx, state.position, state.velocity, state.density, self.factor, self.neighbor_count,
                           float(dt), int(divergence), self.min_neighbors, float(warm_scale),
-                          int(self.options["tension"]), float(self.options["relaxation"])],
+                          int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference), self.density_sum,
+                          self.model.fluid_count],
                   outputs=[self.kappa_step, kappa, self.error_sum], device=self.model.device)
 
     def _correct(self, state, kappa, dt: float) -> None:
@@ -181,7 +196,8 @@ class SolverDFSPH(SolverBase):
         with t.phase("neighbors"):
             self.update_neighbors(state)
         with t.phase("pressure"):
-            wp.launch(dfsph_density_factor_kernel, dim=n, inputs=[self.ctx], outputs=[state.density, self.factor, self.neighbor_count], device=dev)
+            self.density_sum.zero_()
+            wp.launch(dfsph_density_factor_kernel, dim=n, inputs=[self.ctx], outputs=[state.density, self.factor, self.neighbor_count, self.density_sum], device=dev)
             div_it = 0
             if opt["divergence_solve"]:
                 div_it, _ = self._solve(state, state.kappa_divergence, self.dt, divergence=True, tolerance=opt["max_divergence_error"], warm=0.5,
