@@ -39,6 +39,43 @@ def test_couette_profile_is_linear_with_no_slip_at_both_walls():
     assert np.abs(v[:, 1]).max() < 0.02 * U
 
 
+def poiseuille_profile(operator, r=0.01, height=0.2, nu=0.05, force=0.4):
+    """Steady plane Poiseuille flow driven by a body force f in +x between no-slip walls y = 0 and y = H
+    (periodic in x) after 2.5 diffusion times H^2 / nu: (row heights y, row mean u, analytic
+    u(y) = f y (H - y) / (2 nu)) [m, m/s]."""
+    sim = warpsph.Simulation(warpsph.parse_scene({
+        "simulation": {"dimension": 2, "particle_radius": r, "gravity": [force, 0], "end_time": 2.5 * height**2 / nu, "fps": 5},
+        "domain": {"min": [0, -0.1], "max": [height, height + 0.1], "periodic": ["x"]},
+        "fluid": {"viscosity": nu, "viscosity_operator": operator},
+        "fluid_blocks": [{"min": [0, 0], "max": [height, height]}],
+        "walls": [{"name": "Plates", "min": [0, 0], "max": [height, height], "faces": ["-y", "+y"], "layers": 2}],
+    }))
+    sim.run()
+    f = sim.fluid_numpy(refresh=False)
+    x, v = f["position"], f["velocity"]
+    rows = np.round((x[:, 1] - r) / (2 * r))
+    y = np.array([x[rows == k, 1].mean() for k in np.unique(rows)])
+    u = np.array([v[rows == k, 0].mean() for k in np.unique(rows)])
+    return y, u, force * y * (height - y) / (2 * nu)
+
+
+@pytest.mark.parametrize("operator", ["consistent", "standard"])
+def test_poiseuille_profile(operator):
+    """Plane Poiseuille flow, u(y) = f y (H - y) / (2 nu), u_max = f H^2 / (8 nu) = 0.04 m/s (H = 0.2 m,
+    nu = 0.05 m^2/s, f = 0.4 m/s^2, 2r = H / 10); the transient has decayed to exp(-pi^2 2.5) ~ 2e-11.
+    The consistent operator is within 3 % of u_max and 5 % RMS of the profile (measured +1.1 % and 2.2 %;
+    0.6 % and 0.8 % at 2r = H / 20). The standard operator (METHODS.md) overshoots by a resolution-
+    independent third (measured u_max 1.38 x, and 1.37 x at 2r = H / 20): the flow keeps its rows, and
+    on rows the standard form gives 0.65 x the Laplacian of a shear profile."""
+    y, u, exact = poiseuille_profile(operator)
+    peak = u.max() / exact.max()
+    rms = np.sqrt(np.mean((u - exact) ** 2)) / exact.max()
+    if operator == "consistent":
+        assert abs(peak - 1.0) < 0.03 and rms < 0.05, (peak, rms)
+    else:
+        assert peak > 1.2, (peak, rms)  # the documented bias, so the bound above is not met by chance
+
+
 def test_coarse_lid_driven_cavity_against_ghia():
     """Lid-driven cavity, Re = U L / nu = 100, 25 x 25 particles (2r = 0.04), classical SPH: the profiles
     u on x = 0.5 and v on y = 0.5, averaged over t = 12..16 s (the SPH flow keeps fluctuating by a few

@@ -11,9 +11,10 @@ Two operators, chosen per fluid by `viscosity_operator`:
   is exact for quadratic velocity fields where a neighbourhood's second moment sum_j w_ij x_ij x_ij is
   isotropic (lattices); on a lattice jittered by 0.3 r its RMS error is 3..14 % of the Laplacian,
   against 90..900 % for the standard form (tests/test_viscosity.py). It gives up pairwise momentum
-  conservation, and costs one extra pass over the pairs (the gradient). Measured: the Taylor-Green
-  decay within 0.5 % of the analytic rate while the lattice holds (standard: 1.3 x too fast), but a
-  noisier and slightly weaker Re = 100 cavity (README, "Validation").
+  conservation, and costs one extra pass over the pairs (the gradient). Measured: plane Poiseuille
+  u_max within 1.1 % (standard: 1.38 x, at any resolution), the Taylor-Green decay within 0.5 % of
+  the analytic rate while the lattice holds (standard: 1.3 x too fast), but no better Re = 100
+  cavity (README, "Validation").
 
 No-slip walls follow Adami, Hu & Adams 2012: a wall particle b enters the viscous sum with the
 velocity 2 v_wall - v~_b, where v~_b = sum_i v_i W_ib / sum_i W_ib is the fluid velocity
