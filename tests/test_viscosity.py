@@ -105,3 +105,31 @@ def test_taylor_green_decay_rate(operator, bound):
         assert max(abs(e) for e in errors) < bound, errors
     else:
         assert all(e < -0.08 for e in errors), errors  # the documented lattice anisotropy, so the test above can fail
+
+
+@pytest.mark.parametrize("operator", ["consistent", "standard"])
+def test_walls_uniform_flow_over_free_slip_and_no_slip_floors(operator):
+    """Uniform flow v = (U, 0) over a floor at rest: a free-slip floor exerts no viscous force (the
+    consistent operator sees it at the fluid's own velocity, the standard one leaves it out): |a| <
+    1e-3 U nu / r^2 everywhere; a no-slip floor drags the first fluid row backwards (a_x < 0 there, and
+    below 1e-3 U nu / r^2 in magnitude from the third row up, out of the walls' reach)."""
+    r, n, U = 0.01, 12, 1.0
+    for slip in ("free-slip", "no-slip"):
+        sim = Simulation(warpsph.parse_scene({
+            "simulation": {"dimension": 2, "particle_radius": r, "gravity": [0, 0], "end_time": 1.0},
+            "domain": {"min": [0, -0.1], "max": [2 * r * n, 2 * r * n + 0.1], "periodic": ["x"]},
+            "fluid": {"viscosity": 1.0, "viscosity_operator": operator},
+            "fluid_blocks": [{"min": [0, 0], "max": [2 * r * n, 2 * r * n]}],
+            "walls": [{"name": "Floor", "min": [0, 0], "max": [2 * r * n, 2 * r * n], "faces": ["-y"], "layers": 2, "slip": slip}],
+        }))
+        p = sim.fluid_numpy()["position"]
+        v = np.zeros_like(p)
+        v[:, 0] = U
+        x, a = viscous_acceleration(sim, p, v)
+        scale = 1e-3 * U / r**2
+        if slip == "free-slip":
+            assert np.abs(a).max() < scale, np.abs(a).max()
+        else:
+            first = x[:, 1] < 2 * r
+            assert np.all(a[first, 0] < -100 * scale), a[first, 0].max()
+            assert np.abs(a[x[:, 1] > 4 * r]).max() < scale
