@@ -24,8 +24,9 @@ sys.path.insert(0, str(ROOT))
 import warpsph  # noqa: E402
 
 
-def run_one(radius: float, end_time: float, device: str, vorticity: str, output: str | None, scene_name: str = "dam_break") -> dict:
-    overrides = [f"simulation.particle_radius={radius}", f"simulation.end_time={end_time}", f'fluid.vorticity="{vorticity}"']
+def run_one(radius: float, end_time: float, device: str, vorticity: str, output: str | None, scene_name: str = "dam_break",
+            settings=()) -> dict:
+    overrides = [f"simulation.particle_radius={radius}", f"simulation.end_time={end_time}", f'fluid.vorticity="{vorticity}"', *settings]
     path = ROOT / "scenes" / f"{scene_name}.toml"
     # compile every kernel of this configuration outside the timed run: one step of a coarse copy
     coarse = warpsph.load_scene(path, overrides=overrides + ["simulation.particle_radius=0.1"])
@@ -73,17 +74,20 @@ def main() -> int:
     ap.add_argument("--sampling", action="store_true", help="also time the obstacle surface sampling of the shipped scenes (uncached)")
     ap.add_argument("--output", help="write the USD of the last run here (default: no output, timing the solver only)")
     ap.add_argument("--json", action="store_true", help="print one JSON object per run")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scene override for every run, as warpsph run --set (e.g. fluid.viscosity_operator=\\\"consistent\\\")")
     a = ap.parse_args()
     if a.sampling:
         time_sampling(a.radius)
     for radius in a.radius:
         for vort in a.vorticity:
-            r = run_one(radius, a.end_time, a.device, vort, a.output, a.scene)
+            r = run_one(radius, a.end_time, a.device, vort, a.output, a.scene, a.set)
             if a.json:
                 print(json.dumps(r))
                 continue
             phases = " ".join(f"{k}={v:.2f}s" for k, v in r["phase_s"].items())
-            print(f"warpsph scene={a.scene} radius={radius} vorticity={vort} device={r['device']} fluid_particles={r['fluid_particles']} "
+            extra = "".join(f" set:{kv}" for kv in a.set)
+            print(f"warpsph scene={a.scene}{extra} radius={radius} vorticity={vort} device={r['device']} fluid_particles={r['fluid_particles']} "
                   f"boundary_particles={r['boundary_particles']} steps={r['steps']} sim_time={r['sim_time']:.3f} "
                   f"wall_s={r['wall_s']:.2f} wall_per_sim_s={r['wall_per_sim_s']:.2f} ms_per_step={r['ms_per_step']:.1f} "
                   f"iterations={r['mean_pressure_iterations']:.2f}/{r['mean_divergence_iterations']:.2f} {phases}", flush=True)
