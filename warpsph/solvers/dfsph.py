@@ -31,10 +31,10 @@ PARAMETERS = (
 
 
 @wp.kernel
-def dfsph_density_factor_kernel(ctx: SPHContext, density: wp.array(dtype=float), factor: wp.array(dtype=float),
+def dfsph_density_factor_kernel(ctx: SPHContext, sum_density: int, density: wp.array(dtype=float), factor: wp.array(dtype=float),
                                 neighbor_count: wp.array(dtype=int), density_sum: wp.array(dtype=float)):
     """Density rho_i (as `density_kernel`), the DFSPH factor_i (module docstring) [kg^-2 m^8] and the
-    number of fluid + boundary neighbours, in one pass over the pairs; density_sum += rho_i."""
+    number of fluid + boundary neighbours, in one pass over the pairs; density_sum += rho_i if sum_density."""
     i = wp.tid()
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     sum_grad = wp.vec3(0.0)
@@ -53,7 +53,8 @@ def dfsph_density_factor_kernel(ctx: SPHContext, density: wp.array(dtype=float),
     if denom > 1.0e-9:
         f = 1.0 / denom
     density[i] = rho
-    wp.atomic_add(density_sum, 0, rho)
+    if sum_density != 0:
+        wp.atomic_add(density_sum, 0, rho)
     factor[i] = f
     neighbor_count[i] = (ctx.fluid_offsets[i + 1] - ctx.fluid_offsets[i]) + (ctx.boundary_offsets[i + 1] - ctx.boundary_offsets[i])
 
@@ -197,7 +198,8 @@ class SolverDFSPH(SolverBase):
             self.update_neighbors(state)
         with t.phase("pressure"):
             self.density_sum.zero_()
-            wp.launch(dfsph_density_factor_kernel, dim=n, inputs=[self.ctx], outputs=[state.density, self.factor, self.neighbor_count, self.density_sum], device=dev)
+            wp.launch(dfsph_density_factor_kernel, dim=n, inputs=[self.ctx, int(self.mean_reference)],
+                      outputs=[state.density, self.factor, self.neighbor_count, self.density_sum], device=dev)
             div_it = 0
             if opt["divergence_solve"]:
                 div_it, _ = self._solve(state, state.kappa_divergence, self.dt, divergence=True, tolerance=opt["max_divergence_error"], warm=0.5,
