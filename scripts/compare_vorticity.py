@@ -5,8 +5,9 @@ Two flows, each run with the three methods:
 - the lid-driven cavity at Re = 1000 (scenes/lid_driven_cavity_2d.toml with nu = 0.001): kinetic
   energy and enstrophy over time, the primary vortex centre (minimum of the stream function) and
   the strength of the bottom corner vortices (stream function extrema there);
-- a decaying 2D Taylor-Green vortex (unit-period box, periodic): kinetic energy against the analytic
-  decay E/E0 = exp(-16 pi^2 nu t) (velocity amplitude exp(-8 pi^2 nu t)) and enstrophy.
+- a decaying 2D Taylor-Green vortex (unit-period box, periodic; DFSPH with tension): kinetic energy
+  at half the run and at its end against the analytic decay E/E0 = exp(-16 pi^2 nu t) (velocity
+  amplitude exp(-8 pi^2 nu t)) and enstrophy; plus classical SPH with the consistent viscosity operator.
 Prints a Markdown table and writes a figure with the three cavity vorticity fields side by side.
 
   python scripts/compare_vorticity.py --cavity-time 20 --tg-time 1 --figure vorticity_methods.png

@@ -5,8 +5,8 @@ Runs scenes/lid_driven_cavity_2d.toml (unit square, lid 1 m/s, nu = 0.01) to --e
 x = 0.5 and v on y = 0.5 by SPH interpolation (first-order MLS, warpsph.sampling.cavity_centerline_profiles;
 the Shepard average is printed too), prints RMS and max error over Ghia's interior points
 (in units of the lid speed U = 1), the kinetic-energy change over the last second (steadiness) and
-the particles' velocity scatter about the local mean flow (warpsph.sampling.velocity_scatter, the
-noise that governs the error at h = 4r), and writes a plot (optional extra `plot`).
+the particles' velocity scatter about the local mean flow (warpsph.sampling.velocity_scatter:
+particle noise), and writes a plot (optional extra `plot`).
 
   python scripts/validate_cavity.py --end-time 30 --plot cavity_re100.png
   python scripts/validate_cavity.py --set fluid.vorticity=\\"micropolar\\"

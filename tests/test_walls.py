@@ -39,16 +39,22 @@ def test_couette_profile_is_linear_with_no_slip_at_both_walls():
     assert np.abs(v[:, 1]).max() < 0.02 * U
 
 
-def poiseuille_profile(operator, r=0.01, height=0.2, nu=0.05, force=0.4):
-    """Steady plane Poiseuille flow driven by a body force f in +x between no-slip walls y = 0 and y = H
-    (periodic in x) after 2.5 diffusion times H^2 / nu: (row heights y, row mean u, analytic
-    u(y) = f y (H - y) / (2 nu)) [m, m/s]."""
+def poiseuille_profile(operator, r=0.01, height=0.2, nu=0.05, force=0.4, free_slip_top=False):
+    """Steady plane Poiseuille flow driven by a body force f in +x between a no-slip wall y = 0 and a
+    no-slip (or free-slip) wall y = H, periodic in x, after 2.5 diffusion times H^2 / nu:
+    (row heights y, row mean u, analytic u(y) = f y (H - y) / (2 nu), or f y (2H - y) / (2 nu) under a
+    free-slip top: the lower half of a channel 2H wide) [m, m/s]."""
+    walls = [{"name": "Plates", "min": [0, 0], "max": [height, height], "faces": ["-y", "+y"], "layers": 2}]
+    if free_slip_top:
+        walls = [{"name": "Floor", "min": [0, 0], "max": [height, height], "faces": ["-y"], "layers": 2},
+                 {"name": "Lid", "min": [0, 0], "max": [height, height], "faces": ["+y"], "layers": 2, "slip": "free-slip"}]
     sim = warpsph.Simulation(warpsph.parse_scene({
-        "simulation": {"dimension": 2, "particle_radius": r, "gravity": [force, 0], "end_time": 2.5 * height**2 / nu, "fps": 5},
+        "simulation": {"dimension": 2, "particle_radius": r, "gravity": [force, 0],
+                       "end_time": 2.5 * height**2 / nu, "fps": 5},
         "domain": {"min": [0, -0.1], "max": [height, height + 0.1], "periodic": ["x"]},
         "fluid": {"viscosity": nu, "viscosity_operator": operator},
         "fluid_blocks": [{"min": [0, 0], "max": [height, height]}],
-        "walls": [{"name": "Plates", "min": [0, 0], "max": [height, height], "faces": ["-y", "+y"], "layers": 2}],
+        "walls": walls,
     }))
     sim.run()
     f = sim.fluid_numpy(refresh=False)
@@ -56,7 +62,8 @@ def poiseuille_profile(operator, r=0.01, height=0.2, nu=0.05, force=0.4):
     rows = np.round((x[:, 1] - r) / (2 * r))
     y = np.array([x[rows == k, 1].mean() for k in np.unique(rows)])
     u = np.array([v[rows == k, 0].mean() for k in np.unique(rows)])
-    return y, u, force * y * (height - y) / (2 * nu)
+    width = 2 * height if free_slip_top else height
+    return y, u, force * y * (width - y) / (2 * nu)
 
 
 @pytest.mark.parametrize("operator", ["consistent", "standard"])
@@ -74,6 +81,19 @@ def test_poiseuille_profile(operator):
         assert abs(peak - 1.0) < 0.03 and rms < 0.05, (peak, rms)
     else:
         assert peak > 1.2, (peak, rms)  # the documented bias, so the bound above is not met by chance
+
+
+def test_free_slip_wall_carries_no_shear_with_the_consistent_operator():
+    """Half a Poiseuille channel: no-slip floor y = 0, free-slip wall y = H (the channel's centre plane),
+    u(y) = f y (2H - y) / (2 nu), u_max = f H^2 / (2 nu) = 0.16 m/s at the free-slip wall. With the
+    consistent operator the free-slip wall particles enter at the fluid's own interpolated velocity (no
+    shear across the wall): u_max within 3 % and the profile within 5 % RMS (measured +0.6 % and 0.7 %;
+    +1.1 % and 1.3 % after 10 H^2 / nu). After the 2.5 H^2 / nu run here the slowest mode, rate
+    nu (pi / 2H)^2, has decayed to exp(-pi^2 2.5 / 4) ~ 2e-3 of its start."""
+    y, u, exact = poiseuille_profile("consistent", free_slip_top=True)
+    peak = u.max() / exact.max()
+    rms = np.sqrt(np.mean((u - exact) ** 2)) / exact.max()
+    assert abs(peak - 1.0) < 0.03 and rms < 0.05, (peak, rms)
 
 
 def test_coarse_lid_driven_cavity_against_ghia():

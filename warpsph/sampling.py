@@ -50,7 +50,8 @@ def velocity_scatter(positions, velocities, *, mass, density, h: float, dimensio
     MLS fit (as `interpolate(..., order=1)`) at x_i of the velocities of i's neighbours within h, i left
     out. Zero for any linear velocity field; for a smooth flow it measures the scatter of the particles
     about the local mean flow. Only particles inside the box [lo, hi] count (e.g. farther than h from
-    the walls); positions (n, 3) [m], velocities (n, 3) [m/s], mass scalar or (n,), density (n,)."""
+    the walls); positions (n, 3) [m], velocities (n, 3) [m/s], mass scalar or (n,), density (n,).
+    Neighbours are found without periodic images: in a periodic box keep [lo, hi] h away from its faces."""
     x = np.asarray(positions, dtype=np.float64)
     v = np.asarray(velocities, dtype=np.float64)
     vol = np.broadcast_to(np.asarray(mass, dtype=np.float64), (len(x),)) / np.asarray(density, dtype=np.float64)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from .errors import SceneError
 from .forces import VORTICITY_METHODS
+from .forces.viscosity import VISCOSITY_OPERATORS
 from .params import Param
 from .solvers import SOLVERS
 
@@ -63,7 +64,7 @@ MATERIAL = (
     Param("xsph", "float", 0.0, 0.0, 1.0, "1", "XSPH velocity smoothing coefficient"),
     Param("viscosity_operator", "str", "standard", doc="discrete Laplacian of the viscosity: \"standard\" (METHODS.md, conserves momentum "
           "pair by pair) or \"consistent\" (kernel-gradient corrected: exact for quadratic fields on a lattice, 20 x closer in disorder; not momentum-conserving)",
-          choices=("standard", "consistent")),
+          choices=VISCOSITY_OPERATORS),
     Param("vorticity", "str", "none", doc="vorticity method; its options go in [fluid.<method>]",
           choices=tuple(VORTICITY_METHODS)),
 )

@@ -122,6 +122,33 @@ class SPHContext:
 
 
 @wp.func
+def corrected_velocity_gradient(ctx: SPHContext, i: int, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
+                                wall_velocity: wp.array(dtype=wp.vec3)) -> wp.mat33:
+    """Kernel-gradient-corrected velocity gradient [1/s]: G_i = (sum_j V_j (v_j - v_i) (x) gradW_ij) M_i^-1,
+    M_i = sum_j V_j x_ji (x) gradW_ij over fluid and boundary particles (walls at wall_velocity);
+    G_i[c, k] = dv_c/dx_k, exact for linear fields on any particle set. In 2D M_i[2, 2] is set to 1;
+    where M_i is near-singular (det <= 0.05: a few isolated neighbours) the uncorrected sum is returned."""
+    vi = v[i]
+    m = wp.mat33(0.0)
+    g = wp.mat33(0.0)
+    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+        j = ctx.fluid_indices[n]
+        vol = ctx.mass / density[j]
+        m -= vol * wp.outer(ctx.fluid_x[n], ctx.fluid_grad[n])
+        g += vol * wp.outer(v[j] - vi, ctx.fluid_grad[n])
+    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        b = ctx.boundary_indices[n]
+        vol = ctx.boundary_psi[b] / ctx.rest_density
+        m -= vol * wp.outer(ctx.boundary_x[n], ctx.boundary_grad[n])
+        g += vol * wp.outer(wall_velocity[b] - vi, ctx.boundary_grad[n])
+    if ctx.dimension == 2:
+        m[2, 2] = 1.0
+    if wp.determinant(m) > 0.05:
+        g = g * wp.inverse(m)
+    return g
+
+
+@wp.func
 def density_rate(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)) -> float:
     """D rho_i / Dt = sum_j m_j v_ij . gradW_ij + sum_b psi_b (v_i - v_b) . gradW_ib [kg/m^3/s]."""
     vi = v[i]

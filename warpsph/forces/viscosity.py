@@ -8,13 +8,15 @@ Two operators, chosen per fluid by `viscosity_operator`:
 - "consistent": a kernel-gradient-corrected Laplacian (Fatehi & Manzari 2011 style):
   nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji), w_ij = -2 V_j (x_ij . gradW_ij) /
   (|x_ij|^2 + 0.01 h^2) >= 0, with G_i the corrected velocity gradient (exact for linear fields). It
-  is exact for quadratic velocity fields where a neighbourhood's second moment sum_j w_ij x_ij x_ij is
-  isotropic (lattices); on a lattice jittered by 0.3 r its RMS error is 3..14 % of the Laplacian,
+  is exact for quadratic velocity fields on point-symmetric neighbourhoods with an isotropic second
+  moment sum_j w_ij x_ij x_ij (lattices); on a lattice jittered by 0.3 r its RMS error is 3..14 % of the Laplacian,
   against 90..900 % for the standard form (tests/test_viscosity.py). It gives up pairwise momentum
   conservation, and costs one extra pass over the pairs (the gradient). Measured: plane Poiseuille
   u_max within 1.1 % (standard: 1.38 x, at any resolution), the Taylor-Green decay within 0.5 % of
-  the analytic rate while the lattice holds (standard: 1.3 x too fast), but no better Re = 100
-  cavity (README, "Validation").
+  the analytic rate while the lattice holds with WCSPH (with DFSPH and tension 3.7 % low at 0.5 s;
+  standard: 1.3 x too fast), but no better Re = 100 cavity (README, "Validation"). It ran stably at
+  the standard operator's viscous time-step limit in the 2D dam break (r = 0.005, 1 s, free
+  surface) and the 3D cavity (1 s); that limit was measured for the standard operator.
 
 No-slip walls follow Adami, Hu & Adams 2012: a wall particle b enters the viscous sum with the
 velocity 2 v_wall - v~_b, where v~_b = sum_i v_i W_ib / sum_i W_ib is the fluid velocity
@@ -27,7 +29,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..sph import SPHContext
+from ..sph import SPHContext, corrected_velocity_gradient
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -63,39 +65,25 @@ def viscosity_xsph_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
 @wp.kernel
 def velocity_gradient_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                              wall_velocity: wp.array(dtype=wp.vec3), grad_v: wp.array(dtype=wp.mat33)):
-    """Corrected velocity gradient G_i = (sum_j V_j (v_j - v_i) (x) gradW_ij) M_i^-1 [1/s], with
-    M_i = sum_j V_j x_ji (x) gradW_ij (fluid and wall particles, walls at their viscous velocity):
-    G_i[c, k] = dv_c/dx_k, exact for linear fields. Where M_i is near-singular (a few isolated
-    neighbours) the uncorrected sum is kept."""
+    """grad_v[i] = the corrected velocity gradient G_i [1/s] (`sph.corrected_velocity_gradient`)."""
     i = wp.tid()
-    vi = v[i]
-    m = wp.mat33(0.0)
-    g = wp.mat33(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
-        j = ctx.fluid_indices[n]
-        vol = ctx.mass / density[j]
-        m -= vol * wp.outer(ctx.fluid_x[n], ctx.fluid_grad[n])
-        g += vol * wp.outer(v[j] - vi, ctx.fluid_grad[n])
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
-        b = ctx.boundary_indices[n]
-        vol = ctx.boundary_psi[b] / ctx.rest_density
-        m -= vol * wp.outer(ctx.boundary_x[n], ctx.boundary_grad[n])
-        g += vol * wp.outer(wall_velocity[b] - vi, ctx.boundary_grad[n])
-    if ctx.dimension == 2:
-        m[2, 2] = 1.0
-    if wp.determinant(m) > 0.05:
-        g = g * wp.inverse(m)
-    grad_v[i] = g
+    grad_v[i] = corrected_velocity_gradient(ctx, i, v, density, wall_velocity)
+
+
+@wp.func
+def laplacian_weight(xij: wp.vec3, grad: wp.vec3, volume: float, eps: float) -> float:
+    """w_ij = -2 V_j (x_ij . gradW_ij) / (|x_ij|^2 + eps) >= 0 [1/m^2]: the pair weight of the
+    consistent Laplacian (and of Morris' form)."""
+    return -2.0 * volume * wp.dot(xij, grad) / (wp.dot(xij, xij) + eps)
 
 
 @wp.kernel
-def consistent_viscosity_xsph_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                                     density: wp.array(dtype=float), wall_velocity: wp.array(dtype=wp.vec3),
-                                     grad_v: wp.array(dtype=wp.mat33), nu: float, xsph_rate: float,
-                                     accel: wp.array(dtype=wp.vec3)):
-    """a_i += nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji),
-    w_ij = -2 V_j (x_ij . gradW_ij) / (|x_ij|^2 + 0.01 h^2)   (walls at their viscous velocity)
-    a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                   (XSPH as a rate, fluid only)."""
+def consistent_viscosity_xsph_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
+                                     wall_velocity: wp.array(dtype=wp.vec3), grad_v: wp.array(dtype=wp.mat33), nu: float,
+                                     xsph_rate: float, accel: wp.array(dtype=wp.vec3)):
+    """a_i += nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji)   (`laplacian_weight`;
+    walls at their viscous velocity)
+    a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                                  (XSPH as a rate, fluid only)."""
     i = wp.tid()
     vi = v[i]
     gi = grad_v[i]
@@ -107,20 +95,17 @@ def consistent_viscosity_xsph_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3)
         j = ctx.fluid_indices[n]
         xij = ctx.fluid_x[n]
         vol = ctx.mass / density[j]
-        r2 = wp.dot(xij, xij)
-        w = -2.0 * vol * wp.dot(xij, ctx.fluid_grad[n]) / (r2 + eps)
+        w = laplacian_weight(xij, ctx.fluid_grad[n], vol, eps)
         lap += w * (v[j] - vi + gi * xij)
-        moment += w * r2
+        moment += w * wp.dot(xij, xij)
         a += (xsph_rate * vol * ctx.fluid_w[n]) * (v[j] - vi)
     if nu > 0.0:
         for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
             b = ctx.boundary_indices[n]
             xib = ctx.boundary_x[n]
-            vol = ctx.boundary_psi[b] / ctx.rest_density
-            r2 = wp.dot(xib, xib)
-            w = -2.0 * vol * wp.dot(xib, ctx.boundary_grad[n]) / (r2 + eps)
+            w = laplacian_weight(xib, ctx.boundary_grad[n], ctx.boundary_psi[b] / ctx.rest_density, eps)
             lap += w * (wall_velocity[b] - vi + gi * xib)
-            moment += w * r2
+            moment += w * wp.dot(xib, xib)
         if moment > 0.0:
             a += (nu * 2.0 * float(ctx.dimension) / moment) * lap
     accel[i] = accel[i] + a
@@ -155,12 +140,15 @@ def wall_velocity_kernel(ctx: SPHContext, weighted: wp.array(dtype=wp.vec3), wei
     wall_velocity[b] = out
 
 
+VISCOSITY_OPERATORS = ("standard", "consistent")  # the scene's fluid.viscosity_operator choices
+
+
 class ForceViscosity:
     """Laminar viscosity nu [m^2/s] with no-slip walls, plus XSPH smoothing with coefficient c (0..1);
     operator "standard" or "consistent" (module docstring)."""
 
     name = "viscosity"
-    OPERATORS = ("standard", "consistent")
+    OPERATORS = VISCOSITY_OPERATORS
 
     def __init__(self, *, viscosity: float, xsph: float, operator: str = "standard"):
         if operator not in self.OPERATORS:
@@ -176,7 +164,8 @@ class ForceViscosity:
         return self.nu > 0.0 or self.xsph > 0.0
 
     def wall_velocities(self, solver, state) -> wp.array:
-        """Per wall particle velocity [m/s] seen by the viscosity (Adami 2012 extrapolation on no-slip walls)."""
+        """Per wall particle velocity [m/s] seen by the viscosity: the Adami 2012 extrapolation on no-slip
+        walls; with the consistent operator the interpolated fluid velocity on free-slip walls."""
         m = solver.model
         if self._weighted is None or self._weighted.shape[0] != max(m.boundary_count, 1):
             size = max(m.boundary_count, 1)
@@ -202,7 +191,7 @@ class ForceViscosity:
             wp.launch(velocity_gradient_kernel, dim=m.fluid_count, inputs=[solver.ctx, state.velocity, state.density, walls],
                       outputs=[self._grad_v], device=m.device)
             wp.launch(consistent_viscosity_xsph_kernel, dim=m.fluid_count,
-                      inputs=[solver.ctx, state.position, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph / dt],
+                      inputs=[solver.ctx, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph / dt],
                       outputs=[accel], device=m.device)
             return
         wp.launch(viscosity_xsph_kernel, dim=solver.model.fluid_count,

@@ -31,10 +31,11 @@ PARAMETERS = (
 
 
 @wp.kernel
-def dfsph_density_factor_kernel(ctx: SPHContext, sum_density: int, density: wp.array(dtype=float), factor: wp.array(dtype=float),
-                                neighbor_count: wp.array(dtype=int), density_sum: wp.array(dtype=float)):
+def dfsph_density_factor_kernel(ctx: SPHContext, accumulate_excess: int, density: wp.array(dtype=float), factor: wp.array(dtype=float),
+                                neighbor_count: wp.array(dtype=int), excess_sum: wp.array(dtype=float)):
     """Density rho_i (as `density_kernel`), the DFSPH factor_i (module docstring) [kg^-2 m^8] and the
-    number of fluid + boundary neighbours, in one pass over the pairs; density_sum += rho_i if sum_density."""
+    number of fluid + boundary neighbours, in one pass over the pairs; with accumulate_excess,
+    excess_sum += rho_i - rho0 [kg/m^3] (the small excess, not rho_i, keeps float32 sums accurate)."""
     i = wp.tid()
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     sum_grad = wp.vec3(0.0)
@@ -53,8 +54,8 @@ def dfsph_density_factor_kernel(ctx: SPHContext, sum_density: int, density: wp.a
     if denom > 1.0e-9:
         f = 1.0 / denom
     density[i] = rho
-    if sum_density != 0:
-        wp.atomic_add(density_sum, 0, rho)
+    if accumulate_excess != 0:
+        wp.atomic_add(excess_sum, 0, rho - ctx.rest_density)
     factor[i] = f
     neighbor_count[i] = (ctx.fluid_offsets[i + 1] - ctx.fluid_offsets[i]) + (ctx.boundary_offsets[i + 1] - ctx.boundary_offsets[i])
 
@@ -63,7 +64,7 @@ def dfsph_density_factor_kernel(ctx: SPHContext, sum_density: int, density: wp.a
 def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt: float, divergence: int,
                           min_neighbors: int, warm_scale: float, tension: int, relaxation: float,
-                          mean_reference: int, density_sum: wp.array(dtype=float), count: int,
+                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float),
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
     """Residual of one solve (compression only) and the stiffness increment that removes it.
@@ -72,8 +73,8 @@ def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
     divergence = 0: residual rho_i + dt D rho/Dt - rho0. Without tension only compression counts
     (residual clamped at 0: free surfaces). With tension (confined flows) the signed residual is
     relaxed by `relaxation`. With mean_reference (tension in a fully periodic box without boundary
-    particles) the density solve's reference is the step's mean density density_sum / count instead
-    of rho0: there the fluid's volume is fixed exactly, so only density differences can be removed;
+    particles) the density solve's reference is the step's mean density rho0 + excess_sum / count
+    instead of rho0: there the fluid's volume is fixed exactly, so only density differences can be removed;
     the mean's offset from rho0 is the kernel sum's bias on the strained particle arrangement
     (measured 0.05 % after 0.2 s of a Taylor-Green vortex, 1 % after 0.6 s), which no motion removes,
     and a solve aimed at it runs to max_iterations every step and drains the flow's energy. (With
@@ -93,7 +94,7 @@ def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
     else:
         reference = ctx.rest_density
         if mean_reference != 0:
-            reference = density_sum[0] / float(count)
+            reference = ctx.rest_density + excess_sum[0] / float(count)
         err = density[i] + dt * rate - reference
     if tension == 0:
         err = wp.max(err, 0.0)
@@ -149,7 +150,7 @@ class SolverDFSPH(SolverBase):
         self.neighbor_count = wp.zeros(n, dtype=int, device=dev)
         self.kappa_step = wp.zeros(n, dtype=float, device=dev)
         self.error_sum = wp.zeros(1, dtype=float, device=dev)
-        self.density_sum = wp.zeros(1, dtype=float, device=dev)
+        self.excess_sum = wp.zeros(1, dtype=float, device=dev)
         self.mean_reference = bool(self.options["tension"]) and model.boundary_count == 0 and all(p > 0.0 for p in model.period[: model.dimension])
         self.min_neighbors = 20 if model.dimension == 3 else 7
         self._last_dt = {"density": None, "divergence": None}
@@ -158,8 +159,8 @@ class SolverDFSPH(SolverBase):
         wp.launch(dfsph_residual_kernel, dim=self.model.fluid_count,
                   inputs=[self.ctx, state.position, state.velocity, state.density, self.factor, self.neighbor_count,
                           float(dt), int(divergence), self.min_neighbors, float(warm_scale),
-                          int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference), self.density_sum,
-                          self.model.fluid_count],
+                          int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
+                          self.model.fluid_count, self.excess_sum],
                   outputs=[self.kappa_step, kappa, self.error_sum], device=self.model.device)
 
     def _correct(self, state, kappa, dt: float) -> None:
@@ -197,9 +198,9 @@ class SolverDFSPH(SolverBase):
         with t.phase("neighbors"):
             self.update_neighbors(state)
         with t.phase("pressure"):
-            self.density_sum.zero_()
+            self.excess_sum.zero_()
             wp.launch(dfsph_density_factor_kernel, dim=n, inputs=[self.ctx, int(self.mean_reference)],
-                      outputs=[state.density, self.factor, self.neighbor_count, self.density_sum], device=dev)
+                      outputs=[state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev)
             div_it = 0
             if opt["divergence_solve"]:
                 div_it, _ = self._solve(state, state.kappa_divergence, self.dt, divergence=True, tolerance=opt["max_divergence_error"], warm=0.5,
