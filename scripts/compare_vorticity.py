@@ -15,7 +15,6 @@ Prints a Markdown table and writes a figure with the three cavity vorticity fiel
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
+from warpsph.analytic import taylor_green_energy, taylor_green_velocity  # noqa: E402
 from warpsph.sampling import interpolate  # noqa: E402
 
 METHODS = ("none", "confinement", "micropolar")
@@ -84,12 +84,7 @@ def run_taylor_green(method: str, end_time: float, n: int = 40, nu: float = 0.01
     }
     data = warpsph.scene.apply_overrides(data, SETTINGS[method] + list(extra), None)
     sim = warpsph.Simulation(warpsph.parse_scene(data))
-    x = sim.fluid_numpy()["position"]
-    k = 2 * math.pi
-    v = np.zeros_like(x)
-    v[:, 0] = speed * np.sin(k * x[:, 0]) * np.cos(k * x[:, 1])
-    v[:, 1] = -speed * np.cos(k * x[:, 0]) * np.sin(k * x[:, 1])
-    sim.set_fluid_numpy(velocity=v)
+    sim.set_fluid_numpy(velocity=taylor_green_velocity(sim.fluid_numpy()["position"], speed))
     if "angular_velocity" in sim.fluid_numpy():
         curl = sim.fluid_numpy()["vorticity"]
         sim.set_fluid_numpy(angular_velocity=0.5 * curl)  # spin starts at half the vorticity (rigid-rotation equilibrium)
@@ -97,12 +92,7 @@ def run_taylor_green(method: str, end_time: float, n: int = 40, nu: float = 0.01
     return sim
 
 
-def exact_energy(t: float, nu: float = 0.01) -> float:
-    """Analytic Taylor-Green kinetic energy ratio E/E0 = exp(-16 pi^2 nu t) (unit period)."""
-    return math.exp(-16 * math.pi**2 * nu * t)
-
-
-def taylor_green_energy(sim, t: float) -> float:
+def simulated_energy(sim, t: float) -> float:
     """E/E0 of a Taylor-Green run at the output frame nearest to time t [s]."""
     d = sim.frame_diagnostics
     frame = min(d, key=lambda row: abs(row["time"] - t))
@@ -123,22 +113,22 @@ def main() -> int:
         d = sim.frame_diagnostics
         met = cavity_metrics(sim)
         tg = run_taylor_green(m, a.tg_time)
-        rows.append((m, d[-1]["kinetic_energy"], d[-1]["enstrophy"], met, wall, taylor_green_energy(tg, 0.5 * a.tg_time),
-                     taylor_green_energy(tg, a.tg_time), tg.frame_diagnostics[-1]["enstrophy"] / tg.frame_diagnostics[0]["enstrophy"]))
+        rows.append((m, d[-1]["kinetic_energy"], d[-1]["enstrophy"], met, wall, simulated_energy(tg, 0.5 * a.tg_time),
+                     simulated_energy(tg, a.tg_time), tg.frame_diagnostics[-1]["enstrophy"] / tg.frame_diagnostics[0]["enstrophy"]))
         print(f"{m}: cavity done in {wall:.0f} s", flush=True)
     print(f"\nLid-driven cavity Re = 1000 at t = {a.cavity_time:g} s ({cavities['none'].model.fluid_count} particles); "
           f"Taylor-Green (nu = 0.01, U = 0.1, 40 x 40) at t = {a.tg_time:g} s\n")
     half, full = 0.5 * a.tg_time, a.tg_time
     print(f"| method | cavity KE [J] | cavity enstrophy | primary vortex centre | psi min | corner vortices psi (BL / BR) | wall s | "
-          f"TG E/E0 at {half:g} s (exact {exact_energy(half):.3f}) | at {full:g} s (exact {exact_energy(full):.3f}) | TG enstrophy / initial |")
+          f"TG E/E0 at {half:g} s (exact {taylor_green_energy(half, 0.01):.3f}) | at {full:g} s (exact {taylor_green_energy(full, 0.01):.3f}) | TG enstrophy / initial |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for m, ke, ens, met, wall, tg_half, tg_full, tg_ens in rows:
         cx, cy = met["primary_centre"]
         print(f"| {m} | {ke:.2f} | {ens:.1f} | ({cx:.3f}, {cy:.3f}) | {met['primary_psi']:.4f} | "
               f"{met['bottom_left']:.2e} / {met['bottom_right']:.2e} | {wall:.0f} | {tg_half:.3f} | {tg_full:.3f} | {tg_ens:.3f} |")
     tg = run_taylor_green("none", a.tg_time, extra=['fluid.viscosity_operator="consistent"'])
-    print(f"\nclassical SPH with fluid.viscosity_operator = \"consistent\": TG E/E0 {taylor_green_energy(tg, half):.3f} at {half:g} s, "
-          f"{taylor_green_energy(tg, full):.3f} at {full:g} s")
+    print(f"\nclassical SPH with fluid.viscosity_operator = \"consistent\": TG E/E0 {simulated_energy(tg, half):.3f} at {half:g} s, "
+          f"{simulated_energy(tg, full):.3f} at {full:g} s")
     if a.figure:
         import matplotlib
 

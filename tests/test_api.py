@@ -252,3 +252,20 @@ def test_velocity_scatter_is_zero_for_linear_flow_and_measures_added_noise():
     noisy = v + np.c_[rng.normal(0, s, size=(len(x), 2)), np.zeros(len(x))]
     ratio = velocity_scatter(x, noisy, **kw) / (np.sqrt(2) * s)
     assert 1.0 <= ratio <= 1.25, ratio
+
+
+def test_taylor_green_helpers():
+    """warpsph.analytic: the Taylor-Green field is divergence-free (central differences, step 1e-5 of the
+    period: error O(step^2) ~ 1e-9 U k), periodic with the given period, and E/E0 = exp(-16 pi^2 nu t / L^2)."""
+    import math
+
+    from warpsph.analytic import taylor_green_energy, taylor_green_velocity
+
+    rng = np.random.default_rng(1)
+    L, U, d = 0.6, 0.2, 1e-5 * 0.6
+    x = np.c_[rng.uniform(0, L, (50, 2)), np.zeros(50)]
+    div = sum((taylor_green_velocity(x + d * e, U, L)[:, a] - taylor_green_velocity(x - d * e, U, L)[:, a]) / (2 * d)
+              for a, e in enumerate(np.eye(3)[:2]))
+    assert np.abs(div).max() < 1e-6 * U * 2 * math.pi / L
+    np.testing.assert_allclose(taylor_green_velocity(x + [L, -2 * L, 0], U, L), taylor_green_velocity(x, U, L), atol=1e-12)
+    assert taylor_green_energy(0.3, 0.01, L) == pytest.approx(math.exp(-16 * math.pi**2 * 0.01 * 0.3 / L**2), rel=1e-12)

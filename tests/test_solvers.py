@@ -2,6 +2,7 @@
 import numpy as np
 
 import warpsph
+from warpsph.analytic import taylor_green_velocity
 
 
 def periodic_box(**solver):
@@ -44,8 +45,6 @@ def test_tension_solve_in_a_periodic_box_aims_at_the_mean_density():
     max_iterations every step from t = 0.21 s and drains 88 % of the energy by t = 0.35 s (measured).
     With tension the box's solve aims at the mean density: every step converges (< max_iterations)
     and E/E0 >= 0.95 at t = 0.5 s (measured 0.974)."""
-    import math
-
     sim = warpsph.Simulation(warpsph.parse_scene({
         "simulation": {"dimension": 2, "particle_radius": 1.0 / 80, "gravity": [0, 0], "end_time": 0.5, "dt_max": 0.01},
         "domain": {"min": [0, 0], "max": [1, 1], "periodic": ["x", "y"]},
@@ -53,11 +52,7 @@ def test_tension_solve_in_a_periodic_box_aims_at_the_mean_density():
         "fluid": {"viscosity": 0.0},
         "fluid_blocks": [{"min": [0, 0], "max": [1, 1]}],
     }))
-    x = sim.fluid_numpy()["position"]
-    k = 2 * math.pi
-    v = np.zeros_like(x)
-    v[:, 0] = 0.1 * np.sin(k * x[:, 0]) * np.cos(k * x[:, 1])
-    v[:, 1] = -0.1 * np.cos(k * x[:, 0]) * np.sin(k * x[:, 1])
+    v = taylor_green_velocity(sim.fluid_numpy()["position"], 0.1)
     sim.set_fluid_numpy(velocity=v)
     iterations = []
     while sim.time < 0.5 - 1e-9:

@@ -5,12 +5,11 @@
 / (|x_ij|^2 + 0.01 h^2), G_i the kernel-gradient-corrected velocity gradient: exact for quadratic fields
 where the neighbourhood's second moment is isotropic (lattice, jittered lattice interiors).
 """
-import math
-
 import numpy as np
 import pytest
 
 import warpsph
+from warpsph.analytic import taylor_green_energy, taylor_green_velocity
 from warpsph.simulation import Simulation
 
 
@@ -89,18 +88,14 @@ def test_taylor_green_decay_rate(operator, bound):
         "fluid": {"viscosity": 0.01, "viscosity_operator": operator},
         "fluid_blocks": [{"min": [0, 0], "max": [1, 1]}],
     }))
-    x = sim.fluid_numpy()["position"]
-    k = 2 * math.pi
-    v = np.zeros_like(x)
-    v[:, 0] = 0.1 * np.sin(k * x[:, 0]) * np.cos(k * x[:, 1])
-    v[:, 1] = -0.1 * np.cos(k * x[:, 0]) * np.sin(k * x[:, 1])
+    v = taylor_green_velocity(sim.fluid_numpy()["position"], 0.1)
     sim.set_fluid_numpy(velocity=v)
     e0 = np.sum(v**2)
     errors = []
     for t in (0.25, 0.5):
         sim.run(end_time=t)
         e = np.sum(sim.fluid_numpy()["velocity"] ** 2) / e0
-        errors.append(e / math.exp(-16 * math.pi**2 * 0.01 * t) - 1.0)
+        errors.append(e / taylor_green_energy(t, 0.01) - 1.0)
     if bound is not None:
         assert max(abs(e) for e in errors) < bound, errors
     else:

@@ -10,6 +10,7 @@ import pytest
 import warp as wp
 
 import warpsph
+from warpsph.analytic import taylor_green_velocity
 from warpsph.errors import SceneError
 
 wp.config.quiet = True
@@ -51,11 +52,7 @@ def interior(x, lo, hi, margin):
 
 def taylor_green(x, size, speed, dim=2):
     """Periodic Taylor-Green vortex u = U sin(kx) cos(ky), v = -U cos(kx) sin(ky), k = 2 pi / L."""
-    k = 2.0 * math.pi / size
-    v = np.zeros_like(x)
-    v[:, 0] = speed * np.sin(k * x[:, 0]) * np.cos(k * x[:, 1])
-    v[:, 1] = -speed * np.cos(k * x[:, 0]) * np.sin(k * x[:, 1])
-    return v
+    return taylor_green_velocity(x, speed, size)
 
 
 def plugin_acceleration(sim, dt=1e-3):
