@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
 from warpsph.analytic import taylor_green_energy, taylor_green_velocity  # noqa: E402
-from warpsph.sampling import interpolate  # noqa: E402
+from warpsph.sampling import cavity_stream_function  # noqa: E402
 
 METHODS = ("none", "confinement", "micropolar")
 # Method settings used for the comparison (SPlisHSPlasH-like magnitudes, METHODS.md reference values).
@@ -38,22 +38,9 @@ SETTINGS = {
 }
 
 
-def stream_function(sim, n: int = 41):
-    """Stream function psi(x, y) = int_0^y u dy' on an n x n grid of the unit square (SPH-interpolated u)."""
-    f = sim.fluid_numpy()
-    g = np.linspace(0.0, 1.0, n)
-    X, Y = np.meshgrid(g, g, indexing="ij")
-    pts = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
-    u = interpolate(pts, f["position"], f["velocity"][:, 0], mass=f["mass"], density=f["density"],
-                    h=sim.model.support_radius, dimension=2).reshape(n, n)
-    u = np.nan_to_num(u)
-    psi = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (u[:, 1:] + u[:, :-1]) * np.diff(g), axis=1)], axis=1)
-    return X, Y, psi
-
-
 def cavity_metrics(sim):
     """Primary vortex centre (argmin psi) and bottom corner vortex strengths (max psi per corner)."""
-    X, Y, psi = stream_function(sim)
+    X, Y, psi = cavity_stream_function(sim)
     k = np.unravel_index(np.argmin(psi), psi.shape)
     out = {"primary_centre": (float(X[k]), float(Y[k])), "primary_psi": float(psi[k])}
     for name, sel in (("bottom_left", (X < 0.35) & (Y < 0.35)), ("bottom_right", (X > 0.65) & (Y < 0.35))):

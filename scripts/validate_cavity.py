@@ -10,6 +10,12 @@ particle noise), and writes a plot (optional extra `plot`).
 
   python scripts/validate_cavity.py --end-time 30 --plot cavity_re100.png
   python scripts/validate_cavity.py --set fluid.vorticity=\\"micropolar\\"
+  python scripts/validate_cavity.py --end-time 40 --set "walls[1].velocity=[0.1,0]"   (Re = 10, near Stokes flow)
+
+It also prints the primary vortex's stream-function minimum psi_min / (U L) (first-order MLS
+interpolation on a 101 x 101 grid, averaged like the profiles) against Ghia (Re = 100) and Stokes
+flow (-0.1000 at (0.500, 0.764): a finite-difference biharmonic solution gives -0.0996 at 32 x 32
+and -0.1000 at 64 x 64).
 """
 from __future__ import annotations
 
@@ -24,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
-from warpsph.sampling import cavity_centerline_profiles, velocity_scatter  # noqa: E402
+from warpsph.sampling import cavity_centerline_profiles, cavity_stream_function, velocity_scatter  # noqa: E402
 
 
 def errors(samples):
@@ -33,6 +39,12 @@ def errors(samples):
     v = np.mean([s[1][1] for s in samples], axis=0)
     eu, ev = u - samples[0][0][2], v - samples[0][1][2]
     return float(np.sqrt(np.mean(eu**2))), float(np.abs(eu).max()), float(np.sqrt(np.mean(ev**2))), float(np.abs(ev).max())
+
+
+def in_lid_units(profiles, lid: float):
+    """The ((y, u, u_Ghia), (x, v, v_Ghia)) profiles with the simulated velocities divided by the lid speed."""
+    (y, u, ur), (x, v, vr) = profiles
+    return (y, u / lid, ur), (x, v / lid, vr)
 
 
 def main() -> int:
@@ -47,21 +59,31 @@ def main() -> int:
     t0 = time.perf_counter()
     start = max(a.end_time - a.average, 0.0)
     steps = sim.run(end_time=start).steps
-    samples, shepard = [], []
+    samples, shepard, psis = [], [], []
+    lid = max(float(np.linalg.norm(w.velocity)) for w in scene.walls)  # the lid's speed U [m/s]
     for t in np.arange(start + 0.5, a.end_time + 1e-9, 0.5) if a.average > 0 else [a.end_time]:
         steps += sim.run(end_time=float(t)).steps
-        samples.append(cavity_centerline_profiles(sim))
-        shepard.append(cavity_centerline_profiles(sim, order=0))
+        samples.append(in_lid_units(cavity_centerline_profiles(sim), lid))
+        shepard.append(in_lid_units(cavity_centerline_profiles(sim, order=0), lid))
+        psis.append(cavity_stream_function(sim, n=101, order=1, lid_speed=lid)[2])
     wall = time.perf_counter() - t0
     ke = [d["kinetic_energy"] for d in sim.frame_diagnostics]
     per_s = int(round(scene.simulation.fps))
     drift = abs(ke[-1] - ke[-1 - per_s]) / max(ke[-1], 1e-12) if len(ke) > per_s else float("nan")
     urms, umax, vrms, vmax = errors(samples)
-    print(f"cavity Re=100: {sim.model.fluid_count} fluid particles, vorticity={scene.fluid.vorticity}, {steps} steps, "
+    reynolds = lid / scene.fluid.viscosity if scene.fluid.viscosity > 0 else float("inf")
+    print(f"cavity Re = {reynolds:g}: {sim.model.fluid_count} fluid particles, vorticity={scene.fluid.vorticity}, {steps} steps, "
           f"{a.end_time:g} s simulated in {wall:.0f} s wall; kinetic energy change over the last second {100 * drift:.2f} %")
     print(f"profiles averaged over {len(samples)} samples in the last {a.average:g} s")
+    if abs(reynolds - 100.0) > 1e-6:
+        print("  (the Ghia comparison below is for Re = 100; at another Re read the stream function line)")
     print(f"u on x=0.5: RMS {urms:.4f} U, max {umax:.4f} U;  v on y=0.5: RMS {vrms:.4f} U, max {vmax:.4f} U")
     print("  (Shepard-averaged profiles instead of MLS: u RMS {:.4f} U, max {:.4f} U; v RMS {:.4f} U, max {:.4f} U)".format(*errors(shepard)))
+    psi = np.mean(psis, axis=0) / lid
+    g = np.linspace(0.0, 1.0, psi.shape[0])
+    k = np.unravel_index(np.argmin(psi), psi.shape)
+    print(f"primary vortex: psi_min / (U L) = {psi[k]:.4f} at ({g[k[0]]:.2f}, {g[k[1]]:.2f}) (Ghia Re = 100: -0.1034 at (0.617, 0.734); "
+          f"Stokes flow, Re -> 0: -0.1000 at (0.500, 0.764))")
     f, h = sim.fluid_numpy(), sim.model.support_radius
     noise = velocity_scatter(f["position"], f["velocity"], mass=f["mass"], density=f["density"], h=h, dimension=2, lo=(h, h), hi=(1 - h, 1 - h))
     print(f"particle velocity scatter about the local linear fit (farther than h from the walls, at the end): {noise:.4f} U")

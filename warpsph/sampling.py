@@ -92,3 +92,20 @@ def cavity_centerline_profiles(sim, order: int = 1):
     u = interpolate(np.c_[np.full_like(y, 0.5), y, np.zeros_like(y)], f["position"], f["velocity"][:, 0], **kw)
     v = interpolate(np.c_[x, np.full_like(x, 0.5), np.zeros_like(x)], f["position"], f["velocity"][:, 1], **kw)
     return (y, u, ref_u["u"][iu]), (x, v, ref_v["v"][iv])
+
+
+def cavity_stream_function(sim, n: int = 41, order: int = 0, lid_speed: float | None = None):
+    """Stream function psi(x, y) = int_0^y u dy' [m^2/s] of a unit-square cavity on an n x n grid
+    (X, Y, psi, each (n, n), indexed [x, y]), from u interpolated with `interpolate(..., order=order)`;
+    with lid_speed [m/s] the wall rows get their exact u (0 at y = 0, lid_speed at y = 1)."""
+    f = sim.fluid_numpy()
+    g = np.linspace(0.0, 1.0, n)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    pts = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    u = interpolate(pts, f["position"], f["velocity"][:, 0], mass=f["mass"], density=f["density"],
+                    h=sim.model.support_radius, dimension=2, order=order).reshape(n, n)
+    u = np.nan_to_num(u)
+    if lid_speed is not None:
+        u[:, 0], u[:, -1] = 0.0, lid_speed
+    psi = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (u[:, 1:] + u[:, :-1]) * np.diff(g), axis=1)], axis=1)
+    return X, Y, psi
