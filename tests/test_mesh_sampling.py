@@ -217,3 +217,19 @@ def test_points_inside_refuses_open_meshes():
     box.update_faces(np.arange(len(box.faces) - 1))
     with pytest.raises(MeshError, match="not watertight"):
         meshes.points_inside(box, np.zeros((1, 3)))
+
+
+def test_damaged_cache_file_is_resampled(tmp_path, monkeypatch):
+    """An empty (truncated) cache file is a miss, not a traceback: the surface is sampled again and the
+    file rewritten with the same samples."""
+    from warpsph.boundary import mesh as meshes
+
+    monkeypatch.setenv("WARPSPH_CACHE", str(tmp_path))
+    shape = meshes.primitive_mesh("box", size=(0.3, 0.3, 0.3))
+    first, hit = meshes.cached_surface_samples(shape, 0.05)
+    assert not hit
+    (cached,) = list(tmp_path.rglob("*.npy"))
+    cached.write_bytes(b"")
+    again, hit = meshes.cached_surface_samples(shape, 0.05)
+    assert not hit and np.array_equal(again, first)
+    assert meshes.cached_surface_samples(shape, 0.05)[1]

@@ -32,6 +32,7 @@ def tank_scene(obstacle, *, r=0.05, end_time=0.5, block=((-0.9, 0.0, -0.4), (-0.
     ({"primitive": "cube", "radius": 0.2}, "obstacles[0].primitive", "cube"),
     ({"radius": 0.2}, "obstacles[0]", "exactly one of"),
     ({"primitive": "box", "size": [1, 1, 1], "rotate_euler": [0, 0, 90], "rotate_angle": 10.0}, "obstacles[0].rotate_euler", "not both"),
+    ({"primitive": "sphere", "radius": 0.2, "spacing": 1e-5}, "obstacles[0].spacing", "at least r/4"),
 ])
 def test_bad_obstacles_are_one_line_scene_errors(obstacle, key, reason, tmp_path):
     with pytest.raises(SceneError) as e:
@@ -252,8 +253,14 @@ def test_keyframed_obstacle_follows_its_keys(tmp_path):
 
 
 def test_bad_keyframes_are_scene_errors():
+    """Keyframe errors, including a turn of half a turn or more between keys (poses are interpolated the
+    short way round, so 270 degrees would play as -90): one SceneError each."""
     base = {"primitive": "box", "size": [0.2, 0.3, 0.04], "translate": [0.3, 0.3, 0.0]}
-    for keys, match in (([{"time": 0.0}], "at least two"), ([{"time": 0.5}, {"time": 0.2}], "must increase")):
+    y = [0, 1, 0]
+    for keys, match in (([{"time": 0.0}], "at least two"), ([{"time": 0.5}, {"time": 0.2}], "must increase"),
+                        ([{"time": 0.0}, {"time": 1.0, "rotate_axis": y, "rotate_angle": 270.0}], "turns 270.0 degrees"),
+                        ([{"time": 0.0, "rotate_axis": y, "rotate_angle": 100.0},
+                          {"time": 1.0, "rotate_axis": y, "rotate_angle": -100.0}], "turns 200.0 degrees")):
         with pytest.raises(SceneError, match=match):
             warpsph.parse_scene(tank_scene({**base, "keyframes": keys}))
     with pytest.raises(SceneError, match="not both"):

@@ -7,7 +7,9 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from .boundary.motion import axis_angle_matrix, rotation_matrix, rotation_vector
 from .boundary.sampling import box_wall_particles, fluid_block_particles
+from .neighbors import any_within
 from .boundary.volumes import boundary_volumes
 from .sph import kernel_params, lattice_kernel_sum
 
@@ -47,7 +49,7 @@ class BoundaryGroup:
         if not self.keyframes:
             w = np.asarray(self.angular_velocity, dtype=np.float64)
             v = np.asarray(self.linear_velocity, dtype=np.float64)
-            return _rotation(w * t), c0 + v * t, v, w
+            return rotation_matrix(w * t), c0 + v * t, v, w
         keys = self.keyframes
         if t <= keys[0][0]:
             return keys[0][2], c0 + keys[0][1], np.zeros(3), np.zeros(3)
@@ -56,9 +58,9 @@ class BoundaryGroup:
         k = max(i for i in range(len(keys) - 1) if keys[i][0] <= t)
         (t0, d0, R0), (t1, d1, R1) = keys[k], keys[k + 1]
         span = t1 - t0
-        rel = _rotation_vector(R1 @ R0.T)  # world-frame rotation from key k to key k + 1
+        rel = rotation_vector(R1 @ R0.T)  # world-frame rotation from key k to key k + 1
         s_ = (t - t0) / span
-        return _rotation(rel * s_) @ R0, c0 + d0 + (d1 - d0) * s_, (d1 - d0) / span, rel / span
+        return rotation_matrix(rel * s_) @ R0, c0 + d0 + (d1 - d0) * s_, (d1 - d0) / span, rel / span
 
     def transform(self, t: float) -> np.ndarray:
         """4x4 rigid motion (column vectors) from the t = 0 pose to the pose at t [s]."""
@@ -223,7 +225,7 @@ class ModelBuilder:
             if ob.mesh.is_watertight:
                 inside = meshes.points_inside(ob.mesh, points)
                 keep &= inside if ob.inside else ~inside
-            keep &= ~_near(points, samples, margin)
+            keep &= ~any_within(points, samples, margin)
             if not keep.any():
                 raise SceneError(self.scene.path, f"obstacles[{i}]", f"obstacle {ob.name!r} swallows the whole fluid: "
                                  f"no fluid particle is left outside it")
@@ -318,13 +320,6 @@ class ModelBuilder:
         return model, state
 
 
-def _near(points: np.ndarray, samples: np.ndarray, radius: float) -> np.ndarray:
-    """Mask of points with a sample closer than radius (a warp.HashGrid query, at set-up only)."""
-    from .neighbors import any_within
-
-    return any_within(points, samples, radius)
-
-
 def _inside_mesh_by(mesh, points: np.ndarray, margin: float) -> np.ndarray:
     """Mask of points inside a closed mesh and farther than `margin` from its surface (the distance is
     taken to surface samples at spacing margin / 2, whose covering radius is below 0.35 margin)."""
@@ -332,41 +327,14 @@ def _inside_mesh_by(mesh, points: np.ndarray, margin: float) -> np.ndarray:
 
     inside = meshes.points_inside(mesh, points)
     surface, _ = meshes.cached_surface_samples(mesh, 0.5 * margin, layers=1, inward=True, seed=0)
-    return inside & ~_near(points, surface, margin)
-
-
-def _rotation(rotvec) -> np.ndarray:
-    """3x3 rotation matrix of a rotation vector (axis * angle [rad]), Rodrigues."""
-    rotvec = np.asarray(rotvec, dtype=np.float64)
-    angle = float(np.linalg.norm(rotvec))
-    if angle == 0.0:
-        return np.eye(3)
-    k = rotvec / angle
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
-
-
-def _rotation_vector(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (axis * angle [rad], angle in [0, pi]) of a 3x3 rotation matrix."""
-    angle = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
-    if angle < 1e-12:
-        return np.zeros(3)
-    if np.pi - angle < 1e-6:  # half turn: R = 2 k k^T - I, axis from the column with the largest diagonal
-        kk = 0.5 * (R + np.eye(3))
-        j = int(np.argmax(np.diag(kk)))
-        axis = kk[:, j] / np.sqrt(kk[j, j])
-        return axis * angle
-    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2.0 * np.sin(angle))
-    return axis * angle
+    return inside & ~any_within(points, surface, margin)
 
 
 def _keyframes(ob) -> tuple:
     """An obstacle's keyframes as (time, offset, rotation matrix) relative to its t = 0 pose."""
     out = []
     for key in getattr(ob, "keyframes", ()) or ():
-        axis = np.asarray(key["rotate_axis"], dtype=np.float64)
-        angle = np.radians(key["rotate_angle"])
-        rot = _rotation(axis / np.linalg.norm(axis) * angle) if angle else np.eye(3)
+        rot = axis_angle_matrix(key["rotate_axis"], key["rotate_angle"])
         out.append((float(key["time"]), np.asarray(key["translate"], dtype=np.float64), rot))
     return tuple(out)
 

@@ -19,6 +19,9 @@ except ModuleNotFoundError:  # Python 3.10
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
+from .boundary.motion import PRIMITIVES, axis_angle_matrix, rotation_vector
 from .errors import SceneError
 from .forces import VORTICITY_METHODS
 from .forces.viscosity import VISCOSITY_OPERATORS
@@ -88,12 +91,10 @@ WALL = (
     Param("layers", "int", 1, 1, 8, "", "number of boundary particle layers"),
 )
 
-PRIMITIVE_DIMENSIONS = {"box": ("size",), "sphere": ("radius",), "cylinder": ("radius", "height"),
-                        "capsule": ("radius", "height"), "torus": ("major_radius", "minor_radius")}
 
 PLACED_MESH = (
     Param("mesh", "str", None, doc="mesh file (.obj, .stl, .ply, .glb, .off), relative to the scene file; or give `primitive`"),
-    Param("primitive", "str", None, doc="primitive shape instead of a mesh file", choices=tuple(PRIMITIVE_DIMENSIONS)),
+    Param("primitive", "str", None, doc="primitive shape instead of a mesh file", choices=tuple(PRIMITIVES)),
     Param("size", "vec3", None, unit="m", doc="box: edge lengths"),
     Param("radius", "float", None, 0.0, None, "m", "sphere, cylinder, capsule: radius", low_open=True),
     Param("height", "float", None, 0.0, None, "m", "cylinder, capsule: length along the local z axis", low_open=True),
@@ -257,10 +258,6 @@ class ObstacleConfig:
     angular_velocity: tuple = (0.0, 0.0, 0.0)
     pivot: tuple = (0.0, 0.0, 0.0)
     keyframes: list = field(default_factory=list)
-
-    @property
-    def moving(self) -> bool:
-        return bool(self.keyframes) or any(self.linear_velocity) or any(self.angular_velocity)
 
     def to_dict(self) -> dict:
         d = {"name": self.name, "translate": self.translate, "rotate_axis": self.rotate_axis, "rotate_angle": self.rotate_angle,
@@ -651,7 +648,7 @@ def parse_scene(data: dict, path=None) -> Scene:
     fluid = _parse_fluid(ctx, _section(ctx, data, "fluid", required=True))
     blocks = _parse_blocks(ctx, data, sim.particle_radius)
     walls = _parse_walls(ctx, data)
-    obstacles = _parse_obstacles(ctx, data, {w.name for w in walls}, Path(path).parent if path is not None else Path.cwd())
+    obstacles = _parse_obstacles(ctx, data, {w.name for w in walls}, sim.particle_radius)
     output = OutputConfig(**_read_table(ctx, _section(ctx, data, "output"), OUTPUT, "output"))
     domain = _resolve_domain(ctx, domain, sim, blocks, walls, obstacles)
     _check_geometry(ctx, domain, blocks, walls)
@@ -742,7 +739,7 @@ def _parse_blocks(ctx, data: dict, radius: float) -> list:
             box_part = {k: v for k, v in item.items() if k not in placed_keys}
             _check_keys(ctx, item, [p.name for p in FLUID_BLOCK + PLACED_MESH], key)
             v = _read_table(ctx, box_part, FLUID_BLOCK, key, optional=("min", "max"))
-            shape, source = _placed_mesh(ctx, {k: item[k] for k in item if k in placed_keys}, key, ctx.base)
+            shape, source = _placed_mesh(ctx, {k: item[k] for k in item if k in placed_keys}, key)
             if not shape.is_watertight:
                 ctx.fail(f"{key}.mesh" if "mesh" in item else key, "the mesh is not watertight (closed): a fluid fill needs an inside")
             lo, hi = shape.bounds
@@ -783,7 +780,7 @@ def _parse_walls(ctx, data: dict) -> list:
     return walls
 
 
-def _placed_mesh(ctx, item: dict, key: str, base: Path):
+def _placed_mesh(ctx, item: dict, key: str):
     """Load a mesh file or build a primitive from the PLACED_MESH keys of `item` and place it:
     returns (trimesh in world coordinates, the keys as given with the mesh path resolved)."""
     from .boundary import mesh as meshes  # trimesh is imported only by scenes that use meshes
@@ -794,8 +791,8 @@ def _placed_mesh(ctx, item: dict, key: str, base: Path):
     v = _read_table(ctx, item, PLACED_MESH, key, optional=PLACED_OPTIONAL)
     if (v["mesh"] is None) == (v["primitive"] is None):
         ctx.fail(key, "give exactly one of `mesh` (a file) and `primitive`")
-    wanted = PRIMITIVE_DIMENSIONS.get(v["primitive"], ())
-    for d in sorted({d for ds in PRIMITIVE_DIMENSIONS.values() for d in ds}):
+    wanted = PRIMITIVES.get(v["primitive"], ())
+    for d in sorted({d for ds in PRIMITIVES.values() for d in ds}):
         if v[d] is not None and d not in wanted:
             what = f"primitive {v['primitive']!r}" if v["primitive"] else "a mesh file"
             ctx.fail(f"{key}.{d}", f"not an option of {what} (it takes {', '.join(wanted) or 'no dimensions'})")
@@ -812,7 +809,7 @@ def _placed_mesh(ctx, item: dict, key: str, base: Path):
         ctx.fail(f"{key}.rotate_euler", "give either rotate_euler or rotate_axis/rotate_angle, not both")
     if v["rotate_angle"] != 0 and sum(c * c for c in v["rotate_axis"]) == 0:
         ctx.fail(f"{key}.rotate_axis", "must not be the zero vector")
-    mesh_file = str((base / v["mesh"]).resolve()) if v["mesh"] is not None else None
+    mesh_file = str((ctx.base / v["mesh"]).resolve()) if v["mesh"] is not None else None
     try:
         shape = meshes.load_mesh_file(mesh_file) if mesh_file else meshes.primitive_mesh(v["primitive"], **dims)
         if v["rotate_euler"] is not None:
@@ -826,6 +823,16 @@ def _placed_mesh(ctx, item: dict, key: str, base: Path):
     if mesh_file:
         source["mesh"] = mesh_file
     return shape, source
+
+
+def _keyframe_turn(a: dict, b: dict) -> float:
+    """Rotation [deg] from keyframe a's pose to b's: the angle difference where both turn about one axis
+    (or one does not turn), so 270 after 0 counts as 270; else the angle of the relative rotation."""
+    ua, ub = (np.asarray(k["rotate_axis"], dtype=np.float64) for k in (a, b))
+    if a["rotate_angle"] == 0 or b["rotate_angle"] == 0 or np.allclose(ua / np.linalg.norm(ua), ub / np.linalg.norm(ub)):
+        return abs(b["rotate_angle"] - a["rotate_angle"])
+    relative = axis_angle_matrix(ub, b["rotate_angle"]) @ axis_angle_matrix(ua, a["rotate_angle"]).T
+    return float(np.degrees(np.linalg.norm(rotation_vector(relative))))
 
 
 def _parse_keyframes(ctx, raw, key: str) -> list:
@@ -842,13 +849,18 @@ def _parse_keyframes(ctx, raw, key: str) -> list:
             ctx.fail(f"{k}.rotate_axis", "must not be the zero vector")
         if keys and v["time"] <= keys[-1]["time"]:
             ctx.fail(f"{k}.time", f"keyframe times must increase, got {_fmt(v['time'])} after {_fmt(keys[-1]['time'])}")
+        if keys:  # poses are interpolated along the shortest turn, so a key may turn less than half a turn
+            turn = _keyframe_turn(keys[-1], v)
+            if turn > 179.9:
+                ctx.fail(f"{k}.rotate_angle", f"turns {turn:.1f} degrees from the previous keyframe; keep it under 180 "
+                         "(add a keyframe in between)")
         keys.append(v)
     if len(keys) < 2:
         ctx.fail(f"{key}.keyframes", f"need at least two keyframes, got {len(keys)}")
     return keys
 
 
-def _parse_obstacles(ctx, data: dict, wall_names: set, base: Path) -> list:
+def _parse_obstacles(ctx, data: dict, wall_names: set, radius: float) -> list:
     """[[obstacles]]: validated options, and the mesh loaded and placed (errors name the key)."""
     out, names = [], set(wall_names)
     raw = _array_of_tables(ctx, data, "obstacles")
@@ -872,9 +884,12 @@ def _parse_obstacles(ctx, data: dict, wall_names: set, base: Path) -> list:
         if v["name"] in names:
             ctx.fail(f"{key}.name", f"duplicate name {v['name']!r} (names are shared by walls and obstacles)")
         names.add(v["name"])
+        if 0.0 < v["spacing"] < 0.25 * radius:
+            ctx.fail(f"{key}.spacing", f"must be 0 (= r) or at least r/4 = {_fmt(0.25 * radius)} m, got {_fmt(v['spacing'])} "
+                     "(finer samples only add boundary particles)")
         placed = {k: item[k] for k in item if k in {p.name for p in PLACED_MESH}}
-        shape, source = _placed_mesh(ctx, placed, key, base)
-        dims = {d: v[d] for d in PRIMITIVE_DIMENSIONS.get(v["primitive"], ())}
+        shape, source = _placed_mesh(ctx, placed, key)
+        dims = {d: v[d] for d in PRIMITIVES.get(v["primitive"], ())}
         mesh_file = source.get("mesh")
         pivot = v["pivot"] if v["pivot"] is not None else tuple(float(c) for c in 0.5 * (shape.bounds[0] + shape.bounds[1]))
         out.append(ObstacleConfig(v["name"], mesh_file, v["primitive"], dims, v["translate"], v["rotate_axis"],

@@ -31,9 +31,8 @@ import numpy as np
 import trimesh
 
 from ..errors import WarpsphError
+from .motion import PRIMITIVES
 
-PRIMITIVES = {"box": ("size",), "sphere": ("radius",), "cylinder": ("radius", "height"),
-              "capsule": ("radius", "height"), "torus": ("major_radius", "minor_radius")}
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
 
 # sampler constants, in units of the spacing (see the module docstring)
@@ -520,7 +519,6 @@ SAMPLER_VERSION = 2
 def cache_dir():
     """Folder of cached boundary samples: $WARPSPH_CACHE, else ~/.cache/warpsph (boundary/ inside)."""
     import os
-    from pathlib import Path
 
     return Path(os.environ.get("WARPSPH_CACHE") or Path.home() / ".cache" / "warpsph") / "boundary"
 
@@ -539,7 +537,7 @@ def cached_surface_samples(mesh, spacing: float, *, layers: int = 1, inward: boo
     path = cache_dir() / f"{key.hexdigest()[:32]}.npy"
     try:
         return np.load(path, allow_pickle=False), True
-    except (OSError, ValueError):
+    except (OSError, ValueError, EOFError):  # missing or damaged cache file: sample again
         pass
     samples = sample_mesh_surface(mesh, spacing, layers=layers, inward=inward, seed=seed)
     try:

@@ -156,9 +156,8 @@ def micropolar_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(d
     curl_v[i] = cv
     wi = omega[i]
     if update_spin != 0:
-        s = smooth
         b = dt * spin_rate
-        wi = (wi + angular_xsph * s + b * cv) / (1.0 + 2.0 * b)
+        wi = (wi + angular_xsph * smooth + b * cv) / (1.0 + 2.0 * b)
     omega_next[i] = wi
 
 
