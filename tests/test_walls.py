@@ -1,6 +1,7 @@
 """Moving walls and no-slip: plane Couette flow and the lid-driven cavity against Ghia et al. (1982)."""
 import numpy as np
 import pytest
+import warp as wp
 
 import warpsph
 import warpsph.cli
@@ -117,3 +118,40 @@ def test_coarse_lid_driven_cavity_against_ghia():
     urms, vrms = float(np.sqrt(np.mean((u - u_ref) ** 2))), float(np.sqrt(np.mean((v - v_ref) ** 2)))
     print(f"cavity 25 x 25: u RMS {urms:.4f} U, v RMS {vrms:.4f} U")
     assert urms < 0.07 and vrms < 0.07, f"u RMS {urms:.4f}, v RMS {vrms:.4f}"
+
+
+
+def density_rate_and_difference(sim, delta, move):
+    """(D rho / Dt from `sph.density_rate` at time 0, the central difference (rho(delta) - rho(-delta)) /
+    (2 delta) of the density sum) per particle [kg/m^3/s]; `move(t)` places the particles and walls at
+    time t [s]."""
+    from warpsph.sph import density_rate_kernel
+
+    solver, state = sim.solver, sim.state
+    rho = {}
+    for t in (delta, -delta, 0.0):
+        move(t)
+        solver.update_neighbors(state)
+        solver.compute_density(state)
+        rho[t] = state.density.numpy().astype(np.float64)
+    rate = wp.zeros(sim.model.fluid_count, dtype=float, device=sim.device)
+    wp.launch(density_rate_kernel, dim=sim.model.fluid_count, inputs=[solver.ctx, state.position, state.velocity], outputs=[rate], device=sim.device)
+    return rate.numpy().astype(np.float64), (rho[delta] - rho[-delta]) / (2.0 * delta)
+
+
+def test_density_rate_is_the_rate_of_the_density_sum_under_a_sliding_lid():
+    """D rho_i / Dt = d/dt (sum_j m W_ij + sum_b psi_b W_ib). A sliding lid keeps its particles in place,
+    so it enters the rate with dx_b/dt = 0, not with its velocity U (which only the no-slip viscosity and
+    the curls see). Couette set-up (lid at U = 1 m/s), the fluid lattice shifted by r / 2 along the
+    walls (so no row is centred between wall particles) and moving at u = 0.3 m/s; central difference over
+    +-1 ms. The rows next to the walls slide over the walls' particle rows, so their kernel sums change
+    (the rate is not zero there); with the lid velocity in the rate the top row would be off by
+    psi U |sum_b gradW_ib,x|, about 130 kg/m^3/s."""
+    r = 0.01
+    sim = warpsph.Simulation(couette_scene(r=r))
+    x = sim.fluid_numpy()["position"] + [0.5 * r, 0.0, 0.0]
+    u = np.tile([0.3, 0.0, 0.0], (len(x), 1))
+    sim.set_fluid_numpy(velocity=u)
+    rate, difference = density_rate_and_difference(sim, 1e-3, lambda t: sim.set_fluid_numpy(position=x + u * t))
+    assert np.abs(rate).max() > 20.0, np.abs(rate).max()
+    assert np.abs(rate - difference).max() < 1.0, np.abs(rate - difference).max()

@@ -76,7 +76,10 @@ class Model:
     """Static data of a simulation (Newton-style Model/State split).
 
     boundary_position: boundary particle positions [m], shape (boundary_count,), vec3.
-    boundary_velocity: prescribed wall velocities [m/s], shape (boundary_count,), vec3.
+    boundary_velocity: the velocity the fluid meets at each boundary particle (no-slip, curls) [m/s],
+      shape (boundary_count,), vec3: a sliding wall's prescribed velocity, a moving obstacle's rigid velocity.
+    boundary_motion_velocity: how fast the boundary particle itself moves, dx_b/dt [m/s], same shape:
+      zero on walls (a sliding lid keeps its particles in place), the rigid velocity on moving obstacles.
     boundary_psi: rest density times Akinci volume rho0 V_b [kg], shape (boundary_count,), float.
     boundary_noslip: 1 for no-slip walls, 0 for free-slip, shape (boundary_count,), float.
     """
@@ -101,6 +104,8 @@ class Model:
     boundary_groups: list = field(default_factory=list)
     boundary_angular_velocity: wp.array = None
     """Angular velocity of the wall a boundary particle belongs to [rad/s], shape (boundary_count,), vec3."""
+    boundary_motion_velocity: wp.array = None
+    """dx_b/dt of each boundary particle [m/s], shape (boundary_count,), vec3 (class docstring)."""
     boundary_rest_position: wp.array = None
     """Boundary positions at t = 0 [m], shape (boundary_count,), vec3 (moving obstacles start there)."""
     boundary_motion: wp.array = None
@@ -128,7 +133,8 @@ class Model:
         self.motion_state.assign(np.asarray(rows, dtype=np.float32).reshape(-1, 3))
         wp.launch(move_boundary_kernel, dim=self.boundary_count,
                   inputs=[self.boundary_rest_position, self.boundary_motion, self.motion_pivot, self.motion_state],
-                  outputs=[self.boundary_position, self.boundary_velocity, self.boundary_angular_velocity], device=self.device)
+                  outputs=[self.boundary_position, self.boundary_velocity, self.boundary_motion_velocity, self.boundary_angular_velocity],
+                  device=self.device)
 
     @property
     def spacing(self) -> float:
@@ -165,8 +171,8 @@ class State:
 @wp.kernel
 def move_boundary_kernel(rest: wp.array(dtype=wp.vec3), motion: wp.array(dtype=int), pivot: wp.array(dtype=wp.vec3),
                          state: wp.array(dtype=wp.vec3), position: wp.array(dtype=wp.vec3), velocity: wp.array(dtype=wp.vec3),
-                         angular_velocity: wp.array(dtype=wp.vec3)):
-    """Rigid kinematic motion: x = c(t) + R (x0 - c0), velocity v + omega x (x - c(t)); state rows per
+                         motion_velocity: wp.array(dtype=wp.vec3), angular_velocity: wp.array(dtype=wp.vec3)):
+    """Rigid kinematic motion: x = c(t) + R (x0 - c0), velocity (and motion velocity) v + omega x (x - c(t)); state rows per
     obstacle k: R rows at 6k..6k+2, then c(t), v, omega."""
     b = wp.tid()
     k = motion[b]
@@ -176,6 +182,7 @@ def move_boundary_kernel(rest: wp.array(dtype=wp.vec3), motion: wp.array(dtype=i
         x = state[base + 3] + wp.vec3(wp.dot(state[base], d), wp.dot(state[base + 1], d), wp.dot(state[base + 2], d))
         position[b] = x
         velocity[b] = state[base + 4] + wp.cross(state[base + 5], x - state[base + 3])
+        motion_velocity[b] = velocity[b]
         angular_velocity[b] = state[base + 5]
 
 
@@ -297,6 +304,7 @@ class ModelBuilder:
             boundary_psi=psi, boundary_noslip=wp.array(bnoslip.astype(np.float32), dtype=float, device=dev),
             boundary_groups=groups,
             boundary_angular_velocity=wp.zeros(max(len(bpos), 1), dtype=wp.vec3, device=dev),
+            boundary_motion_velocity=wp.zeros(max(len(bpos), 1), dtype=wp.vec3, device=dev),
         )
         if model.moving:
             motion = np.full(len(bpos), -1, dtype=np.int32)

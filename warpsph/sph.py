@@ -95,7 +95,9 @@ class SPHContext:
     gradW_ij and W_ij (fluid_x, fluid_grad, fluid_w) computed once per step;
     boundary_offsets/boundary_indices/boundary_x/boundary_grad/boundary_w: the same fluid->boundary;
     boundary_position [m], boundary_velocity [m/s], boundary_psi = rho0 V_b [kg],
-    boundary_noslip (1 no-slip, 0 free-slip); boundary_angular_velocity: the wall's own angular velocity
+    boundary_noslip (1 no-slip, 0 free-slip); boundary_motion_velocity: dx_b/dt of the boundary particles
+    themselves [m/s] (zero on walls, sliding lids included; the rigid velocity on moving obstacles);
+    boundary_angular_velocity: the wall's own angular velocity
     [rad/s] (non-zero only on rotating obstacles; the micropolar spin of a wall); mass [kg];
     rest_density [kg/m^3]; dimension 2 or 3.
     """
@@ -119,6 +121,7 @@ class SPHContext:
     boundary_psi: wp.array(dtype=float)
     boundary_noslip: wp.array(dtype=float)
     boundary_angular_velocity: wp.array(dtype=wp.vec3)
+    boundary_motion_velocity: wp.array(dtype=wp.vec3)
 
 
 @wp.func
@@ -150,7 +153,12 @@ def corrected_velocity_gradient(ctx: SPHContext, i: int, v: wp.array(dtype=wp.ve
 
 @wp.func
 def density_rate(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)) -> float:
-    """D rho_i / Dt = sum_j m_j v_ij . gradW_ij + sum_b psi_b (v_i - v_b) . gradW_ib [kg/m^3/s]."""
+    """D rho_i / Dt = sum_j m_j v_ij . gradW_ij + sum_b psi_b (v_i - dx_b/dt) . gradW_ib [kg/m^3/s]: the
+    rate of change of the density sum, so a boundary particle enters with the velocity at which it moves
+    (zero for a sliding lid, whose particles stay in place while the fluid meets the lid velocity). With
+    the lid velocity instead, a particle sliding along the lid's particle row is pumped normal to it:
+    sum_b psi_b gradW_ib has a tangential part of 0.5 % (at r from the wall) to 2 % (at 0.6 r) of its
+    normal part that alternates with the row's spacing 2r."""
     vi = v[i]
     rate = float(0.0)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
@@ -159,7 +167,7 @@ def density_rate(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.arra
     for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
         b = ctx.boundary_indices[n]
         g = ctx.boundary_grad[n]
-        rate += ctx.boundary_psi[b] * wp.dot(vi - ctx.boundary_velocity[b], g)
+        rate += ctx.boundary_psi[b] * wp.dot(vi - ctx.boundary_motion_velocity[b], g)
     return rate
 
 
@@ -201,6 +209,13 @@ def gradient_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), f: wp.array(dty
         j = ctx.fluid_indices[n]
         g += ((ctx.mass / density[j]) * (f[j] - f[i])) * ctx.fluid_grad[n]
     grad[i] = g
+
+
+@wp.kernel
+def density_rate_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), rate: wp.array(dtype=float)):
+    """rate[i] = D rho_i / Dt [kg/m^3/s] (`density_rate`, walls and obstacles included)."""
+    i = wp.tid()
+    rate[i] = density_rate(ctx, i, x, v)
 
 
 @wp.kernel

@@ -83,6 +83,7 @@ class SolverBase:
             setattr(ctx, f"{prefix}_w", nl.pair_w)
         ctx.boundary_position = m.boundary_position
         ctx.boundary_velocity = m.boundary_velocity
+        ctx.boundary_motion_velocity = m.boundary_motion_velocity
         ctx.boundary_psi = m.boundary_psi
         ctx.boundary_noslip = m.boundary_noslip
         ctx.boundary_angular_velocity = m.boundary_angular_velocity
