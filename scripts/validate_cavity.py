@@ -80,6 +80,10 @@ def main() -> int:
         print("  (the Ghia comparison below is for Re = 100; at another Re read the stream function line)")
     print(f"u on x=0.5: RMS {urms:.4f} U, max {umax:.4f} U;  v on y=0.5: RMS {vrms:.4f} U, max {vmax:.4f} U")
     print("  (Shepard-averaged profiles instead of MLS: u RMS {:.4f} U, max {:.4f} U; v RMS {:.4f} U, max {:.4f} U)".format(*errors(shepard)))
+    (y, _, ur), (x, _, vr) = samples[0]
+    u_mean, v_mean = np.mean([s[0][1] for s in samples], axis=0), np.mean([s[1][1] for s in samples], axis=0)
+    print("  u - u_Ghia at y = " + " ".join(f"{yy:.3f}:{e:+.3f}" for yy, e in zip(y, u_mean - ur)))
+    print("  v - v_Ghia at x = " + " ".join(f"{xx:.3f}:{e:+.3f}" for xx, e in zip(x, v_mean - vr)))
     psi = np.mean(psis, axis=0) / lid
     g = np.linspace(0.0, 1.0, psi.shape[0])
     inner = (g > sim.model.support_radius) & (g < 1.0 - sim.model.support_radius)  # the primary vortex lies inside;
@@ -95,9 +99,7 @@ def main() -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        (y, _, ur), (x, _, vr) = samples[0]
-        u = np.mean([s[0][1] for s in samples], axis=0)
-        v = np.mean([s[1][1] for s in samples], axis=0)
+        u, v = u_mean, v_mean
         fig, ax = plt.subplots(1, 2, figsize=(9, 4))
         ax[0].plot(ur, y, "ko", label="Ghia et al. 1982")
         ax[0].plot(u, y, "r-", label="warpsph")

@@ -29,11 +29,11 @@ def box(periodic: bool, dimension: int = 2):
     return warpsph.Simulation(warpsph.parse_scene(scene))
 
 
-def shift(sim, strength: float, times: int = 1):
+def shift(sim, strength: float, times: int = 1, **options):
     """Apply the shifting pass `times` times with fresh neighbour lists and densities each time, each
     pass with A h |v|_max dt = strength h^2 (|v|_max dt = h: the largest shift factor a CFL-limited
     step could reach is cfl 2r = 0.2 h, so one pass here is 5 such steps)."""
-    shifting = ParticleShifting(strength)
+    shifting = ParticleShifting(strength, **options)
     h = sim.model.support_radius
     for _ in range(times):
         sim.solver.update_neighbors(sim.state)
@@ -203,3 +203,42 @@ def test_the_per_step_cap_keeps_a_strong_shift_stable():
                                           "fluid.shifting=6"])
     summary = warpsph.Simulation(scene).run()
     assert summary.max_density_error < 0.10
+
+
+def test_the_cap_is_the_step_that_relaxes_the_stiffest_lattice_mode_without_overshoot():
+    """Linearised about the periodic h = 4r lattice, one shift step s [m^2] multiplies a position mode by
+    1 - s lambda. The stiffest mode has alternate columns moving against each other along x
+    (displacement eps (-1)^ix e_x), with lambda h^2 = 15.96 from the kernel's Hessian
+    (sum_j (m / rho0) H_W(x_j) (1 - cos k.x_j), k = pi / 2r). With s = 0.03 h^2 the mode keeps
+    1 - 0.03 x 15.96 = 0.52 of its amplitude; with s = 0.06 h^2 (the cap) 0.04, the same sign; asked for
+    s = 0.5 h^2 (1 - 0.5 x 15.96 = -7: an explosive overshoot) the cap keeps it at 0.04."""
+    sim = box(periodic=True)
+    x0 = sim.fluid_numpy()["position"]
+    sign = (-1.0) ** np.round((x0[:, 0] - R) / DX)
+    eps = 1e-3 * DX
+    for strength, expected in ((0.03, 1 - 0.03 * 15.96), (0.06, 1 - 0.06 * 15.96), (0.5, 1 - 0.06 * 15.96)):
+        sim.set_fluid_numpy(position=x0 + np.c_[eps * sign, np.zeros((len(sign), 2))])
+        shift(sim, strength)
+        ratio = float(np.mean((sim.fluid_numpy()["position"][:, 0] - x0[:, 0]) * sign) / eps)
+        assert ratio == pytest.approx(expected, abs=0.01), (strength, ratio)
+
+
+def test_compressed_particles_are_left_to_the_pressure_solve():
+    """Periodic 20 x 20 lattice with its centre squeezed (positions within 0.2 m of the middle pulled in
+    by up to 8 %), with the compression threshold 1.05 that warpsph.Simulation uses: particles whose
+    kernel sum is above 1.05 rho0 do not move (the pressure solve is removing that compression;
+    shifting them too over-corrects: a start-up at a lattice that does not fit the cavity reached +38 %
+    at A = 2, tests/test_shipped_scenes.py), particles below it do."""
+    sim = box(periodic=True)
+    x = sim.fluid_numpy()["position"]
+    d = x[:, :2] - 0.5
+    dist = np.linalg.norm(d, axis=1)
+    x[:, :2] = 0.5 + d * (1.0 - 0.08 * np.clip(1.0 - dist / 0.2, 0.0, 1.0))[:, None]
+    sim.set_fluid_numpy(position=x)
+    before = sim.fluid_numpy()
+    compressed = before["density"] > 1.05 * sim.model.rest_density
+    shift(sim, 0.04, compression_threshold=1.05)  # as warpsph.Simulation sets it
+    moved = np.any(sim.fluid_numpy()["position"] != before["position"], axis=1)
+    assert compressed.sum() >= 4, compressed.sum()
+    assert not moved[compressed].any()
+    assert moved[~compressed & (dist < 0.2)].mean() > 0.9

@@ -102,11 +102,13 @@ def test_coarse_lid_driven_cavity_against_ghia():
     scene: DFSPH with tension, particle shifting and the consistent viscosity, no vorticity method): the
     profiles u on x = 0.5 and v on y = 0.5, averaged over t = 12..16 s (the SPH flow keeps fluctuating
     by a few per cent around its steady state), are within RMS 0.07 U of Ghia et al. (1982) (measured:
-    0.040 / 0.022 U; plain DFSPH 0.042 / 0.026 U). This is the coarse version of scripts/validate_cavity.py
-    (bar 0.01 U at 50 x 50): at 2r = 0.04 the near-lid stations y >= 0.96 lie within one particle
-    spacing of the wall."""
+    0.051 / 0.021 U; with shifting A = 0.7 and the lid velocity in the density rate 0.040 / 0.022 U;
+    plain DFSPH 0.042 / 0.026 U). This is the coarse version of scripts/validate_cavity.py (bar 0.01 U
+    at 50 x 50): at 2r = 0.04 the near-lid stations y >= 0.96 lie within one particle spacing of the
+    wall. dt_max = 0.0024 s instead of the scene's 0.0012: with h twice as long the per-step shift cap
+    (A |v|_max dt / h <= 0.06) lets A = 2 act in full at twice the step."""
     scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"],
-                               overrides=["simulation.particle_radius=0.02", "simulation.end_time=16.0"])
+                               overrides=["simulation.particle_radius=0.02", "simulation.end_time=16.0", "simulation.dt_max=0.0024"])
     sim = warpsph.Simulation(scene)
     sim.run(end_time=12.0)
     samples = []

@@ -14,7 +14,11 @@ with C_i = rho_i / rho0 (grad C_i is zero on a uniform lattice and points to whe
 moving down it is what the density solve wants too), the dimensionless strength A (the scene's
 `fluid.shifting`, 0..6), the step's largest fluid speed |v|_max and the step dt, clamped to
 |dx_i| <= 0.1 (2r). The per-step factor A |v|_max dt / h is capped at 0.06: the shift is an
-explicit diffusion of C. Measured in the lid-driven cavity: 0.06 and 0.09 per step ran for 20..30 s
+explicit diffusion of C. Linearised about the h = 4r lattice, a shift step s = A h |v|_max dt [m^2]
+multiplies a position perturbation's Fourier mode by 1 - s lambda, with lambda_max h^2 = 16.0 (2D) and
+17.0 (3D) (alternate lattice planes moving against each other along their normal), so s / h^2 <= 0.06 relaxes every mode without overshoot
+(s lambda_max <= 1; 2D 0.96, 3D 1.02) and 0.125 (2D) is the stability limit. Where the cap binds, a
+shorter dt_max lets more shift act per second (the lid-driven cavity scene). Measured in the lid-driven cavity: 0.06 and 0.09 per step ran for 20..30 s
 at Re = 100; at Re = 1000 (dt = 0.005 s) 0.19 blew up within 0.4 s and 0.1 within 1.3 s, while 0.06
 ran (tests/test_shifting.py runs it). Scaling with |v|_max dt makes the
 shift per unit time independent of the step size: a step-count form (dx = -s h^2 grad C) shifted 4 x more per second at 100 x 100 than at
@@ -30,6 +34,13 @@ moves with the particle.
 Free surfaces: a particle whose kernel support is cut by a free surface would be pushed out of the
 fluid, so particles with rho_i < `surface_threshold` rho0 (0.95: about the first two rows under a free
 surface) are not shifted. Near a free surface the arrangement therefore stays as the pressure solve leaves it.
+
+Compressions: in a simulation the pressure solve of the same step has already set the velocities
+that remove a compression, and a shift down the same gradient removes it a second time. So the
+simulation also leaves particles with rho_i > `compression_threshold` rho0 (1.05 there; unlimited for
+shifting on its own) to the pressure solve. Measured: a start-up at a lattice that does not fit the
+cavity (r = 0.015 m, 33.3 spacings) overshot to +38 % within 4 steps at A = 2 without the threshold; with
+it the peak was +10 %, and +5 % after 5 steps (tests/test_shipped_scenes.py); in the steady cavity no particle comes near it.
 """
 from __future__ import annotations
 
@@ -45,7 +56,7 @@ MAX_STEP_FACTOR = 0.06  # cap on A |v|_max dt / h per step: the explicit relaxat
 
 @wp.kernel
 def shift_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float), wall_velocity: wp.array(dtype=wp.vec3),
-                 strength: float, max_shift: float, surface_threshold: float, shift: wp.array(dtype=wp.vec3),
+                 strength: float, max_shift: float, surface_threshold: float, compression_threshold: float, shift: wp.array(dtype=wp.vec3),
                  shifted_velocity: wp.array(dtype=wp.vec3)):
     """shift[i] = dx_i = -strength grad C_i [m] (strength = A h |v|_max dt [m^2], module docstring) and
     shifted_velocity[i] = v_i + G_i dx_i [m/s]."""
@@ -56,7 +67,7 @@ def shift_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(
     for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
         grad_rho += ctx.boundary_psi[ctx.boundary_indices[n]] * ctx.boundary_grad[n]
     dx = wp.vec3(0.0)
-    if density[i] >= surface_threshold * ctx.rest_density:
+    if density[i] >= surface_threshold * ctx.rest_density and density[i] <= compression_threshold * ctx.rest_density:
         dx = -(strength / ctx.rest_density) * grad_rho
         length = wp.length(dx)
         if length > max_shift:
@@ -78,9 +89,10 @@ class ParticleShifting:
     """Per-step particle shifting with strength A (module docstring); `apply` reads this step's pair
     data, so the solver calls it after its pressure solve and before advection."""
 
-    def __init__(self, strength: float, *, surface_threshold: float = 0.95):
+    def __init__(self, strength: float, *, surface_threshold: float = 0.95, compression_threshold: float = float("inf")):
         self.strength = float(strength)
         self.surface_threshold = float(surface_threshold)
+        self.compression_threshold = float(compression_threshold)
         self._shift = self._velocity = None
         self._walls = WallVelocities()
 
@@ -97,7 +109,8 @@ class ParticleShifting:
         # 2 v_wall - v~_b on no-slip walls, v~_b on free-slip ones, from this step's corrected velocity
         walls = self._walls.compute(solver, state, free_slip_mirror=True)
         wp.launch(shift_kernel, dim=m.fluid_count,
-                  inputs=[solver.ctx, state.velocity, state.density, walls, float(factor), 0.1 * m.spacing, self.surface_threshold],
+                  inputs=[solver.ctx, state.velocity, state.density, walls, float(factor), 0.1 * m.spacing, self.surface_threshold,
+                          self.compression_threshold],
                   outputs=[self._shift, self._velocity], device=m.device)
         wp.launch(apply_shift_kernel, dim=m.fluid_count, inputs=[self._shift, self._velocity],
                   outputs=[state.position, state.velocity], device=m.device)

@@ -99,7 +99,7 @@ class Simulation:
                               f"(set viscosity >= transfer_coefficient / 2 or xsph > 0)", stacklevel=2)
         self.solver = SOLVERS[scene.solver.name](self.model, self.state, options=scene.solver.options, forces=forces,
                                                  config=self.config, timers=self.timers,
-                                                 shifting=ParticleShifting(fluid.shifting) if fluid.shifting > 0.0 else None)
+                                                 shifting=ParticleShifting(fluid.shifting, compression_threshold=1.05) if fluid.shifting > 0.0 else None)
         self.time = 0.0
         self.step_count = 0
         self.frame_diagnostics: list[dict] = []
