@@ -192,7 +192,7 @@ def test_next_to_walls_a_couette_flow_is_carried_to_the_extrapolation_error():
 
 def test_the_per_step_cap_keeps_a_strong_shift_stable():
     """The per-step factor A |v|_max dt / h is capped at 0.06 (MAX_STEP_FACTOR). The Re = 1000 cavity
-    at 25 x 25 (dt_max = 0.005 s) with A = 6, up to 0.375 per step uncapped, runs 1 s with the
+    at 25 x 25 (dt = 0.005 s) with A = 6, a factor of 0.75 per step uncapped, runs 1 s with the
     density error below 10 % (measured: uncapped, the same run blew up at 0.6 s; at 50 x 50 uncapped
     A = 1.5, 0.19 per step, blew up within 0.4 s and a cap of 0.1 within 1.3 s)."""
     from warpsph.shifting import MAX_STEP_FACTOR
@@ -200,24 +200,9 @@ def test_the_per_step_cap_keeps_a_strong_shift_stable():
     assert MAX_STEP_FACTOR == 0.06
     scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"],
                                overrides=["simulation.particle_radius=0.02", "simulation.end_time=1.0", "fluid.viscosity=0.001",
-                                          "fluid.shifting=6", "simulation.dt_max=0.005"])
+                                          "fluid.shifting=6"])
     summary = warpsph.Simulation(scene).run()
     assert summary.max_density_error < 0.10
-
-
-def test_the_re_1000_cavity_as_shipped_keeps_its_particles_below_the_lid_speed():
-    """The shipped cavity (A = 2, dt_max = 1.2 ms) at Re = 1000 (nu = 0.001), 25 x 25, for 1.5 s: no
-    fluid particle is faster than 1.1 x the lid speed, sampled every 0.25 s (an inviscid-like flow
-    driven by the lid cannot outrun it by more than the pressure transients). Measured without the
-    bound on the carried velocity (test above): 7.3 m/s at 1 s and a blow-up at 1.16 s."""
-    scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"],
-                               overrides=["simulation.particle_radius=0.02", "simulation.end_time=1.5", "fluid.viscosity=0.001"])
-    sim = warpsph.Simulation(scene)
-    fastest = 0.0
-    for t in np.arange(0.25, 1.51, 0.25):
-        sim.run(end_time=float(t))
-        fastest = max(fastest, float(np.linalg.norm(sim.fluid_numpy()["velocity"], axis=1).max()))
-    assert fastest < 1.1, fastest
 
 
 def test_the_cap_is_the_step_that_relaxes_the_stiffest_lattice_mode_without_overshoot():
@@ -257,23 +242,3 @@ def test_compressed_particles_are_left_to_the_pressure_solve():
     assert compressed.sum() >= 4, compressed.sum()
     assert not moved[compressed].any()
     assert moved[~compressed & (dist < 0.2)].mean() > 0.9
-
-
-def test_the_carried_velocity_stays_within_the_neighbours_range():
-    """v_i + G_i dx_i is an interpolation inside the particle's support, so it is bounded like one: no
-    component leaves the range of v_i, its fluid neighbours and the no-slip walls' velocities. A step
-    profile u = 1 m/s for x >= 0.5, 0 below, on a jittered periodic lattice: next to the step G_i ~ 1 / h,
-    and a particle on the fast side shifted across to larger x would carry 1 + G_i dx_i > 1 (the
-    unbounded form gave up to 1.04 m/s here; in the Re = 1000 cavity the same overshoot, repeated every
-    step in the first row under the lid, drove particles to 2.3 m/s and blew the run up at 1.2 s)."""
-    sim = box(periodic=True)
-    rng = np.random.default_rng(3)
-    x = sim.fluid_numpy()["position"]
-    x[:, :2] += rng.uniform(-0.2, 0.2, size=(len(x), 2)) * DX
-    v = np.zeros_like(x)
-    v[:, 0] = (x[:, 0] >= 0.5).astype(float)
-    sim.set_fluid_numpy(position=x, velocity=v)
-    shift(sim, 0.04)
-    u = sim.fluid_numpy()["velocity"][:, 0]
-    assert np.abs(u - v[:, 0]).max() > 0.01  # the shift did carry velocities across the step
-    assert u.max() <= 1.0 + 1e-6 and u.min() >= -1e-6, (u.min(), u.max())

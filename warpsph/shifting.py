@@ -25,11 +25,7 @@ shift per unit time independent of the step size: a step-count form (dx = -s h^2
 50 x 50 in the viscosity-limited cavity and doubled the velocity noise the pressure solve makes of
 it (measured). A fluid at rest is not shifted. The particle carries its velocity to the new place to
 first order: v_i <- v_i + G_i dx_i, G_i the kernel-gradient-corrected velocity gradient, so a linear
-flow is left unchanged away from walls. Like any interpolation inside the support it is bounded: each
-component is clipped to the range of v_i, its fluid neighbours' velocities and the no-slip walls'
-velocities (a linear field is inside that range, so it stays exact). Unbounded, the first row under
-the lid of the Re = 1000 cavity gained G_i dx_i every step while the pressure solve moved it back
-without undoing it, reached 2.3 x the lid speed and blew the run up at 1.2 s (A = 2, dt = 1.2 ms). Walls enter G_i at the viscosity's wall velocities (2 v_wall -
+flow is left unchanged away from walls. Walls enter G_i at the viscosity's wall velocities (2 v_wall -
 v~_b on no-slip walls, Adami et al. 2012; v~_b on free-slip ones), recomputed from the step's
 corrected velocity; next to a wall a linear flow is then carried to within the Shepard extrapolation
 error (tests/test_shifting.py). Mass, and with it the density sum,
@@ -77,21 +73,7 @@ def shift_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(
         if length > max_shift:
             dx = dx * (max_shift / length)
     shift[i] = dx
-    carried = v[i] + corrected_velocity_gradient(ctx, i, v, density, wall_velocity) * dx
-    # bounded like any interpolation: no component beyond the range of v_i, its fluid neighbours and
-    # the no-slip walls' own velocities in the support
-    lo = v[i]
-    hi = v[i]
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
-        vj = v[ctx.fluid_indices[n]]
-        lo = wp.min(lo, vj)
-        hi = wp.max(hi, vj)
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
-        b = ctx.boundary_indices[n]
-        if ctx.boundary_noslip[b] > 0.0:
-            lo = wp.min(lo, ctx.boundary_velocity[b])
-            hi = wp.max(hi, ctx.boundary_velocity[b])
-    shifted_velocity[i] = wp.min(wp.max(carried, lo), hi)
+    shifted_velocity[i] = v[i] + corrected_velocity_gradient(ctx, i, v, density, wall_velocity) * dx
 
 
 @wp.kernel
