@@ -2,7 +2,8 @@
 """The seed's side-by-side: classical SPH, vorticity confinement and the micropolar model.
 
 Two flows, each run with the three methods:
-- the lid-driven cavity at Re = 1000 (scenes/lid_driven_cavity_2d.toml with nu = 0.001): kinetic
+- the lid-driven cavity at Re = 1000 (scenes/lid_driven_cavity_2d.toml with nu = 0.001 and its
+  Re = 1000 shifting, A = 0.7 at dt_max = 5 ms): kinetic
   energy and enstrophy over time, the primary vortex centre (minimum of the stream function) and
   the strength of the bottom corner vortices (stream function extrema there);
 - a decaying 2D Taylor-Green vortex (unit-period box, periodic; DFSPH with tension): kinetic energy
@@ -52,8 +53,13 @@ def cavity_metrics(sim):
     return out
 
 
+RE1000 = ("fluid.shifting=0.7", "simulation.dt_max=0.005")
+
+
 def run_cavity(method: str, end_time: float, radius: float):
-    overrides = [f"simulation.end_time={end_time}", "fluid.viscosity=0.001", f"simulation.particle_radius={radius}"] + SETTINGS[method]
+    # the scene's Re = 1000 variant: shifting A = 0.7 at dt_max = 5 ms (its A = 2 at 1.2 ms is for Re = 100)
+    overrides = [f"simulation.end_time={end_time}", "fluid.viscosity=0.001", f"simulation.particle_radius={radius}",
+                 *RE1000] + SETTINGS[method]
     scene = warpsph.load_scene(ROOT / "scenes" / "lid_driven_cavity_2d.toml", overrides=overrides)
     sim = warpsph.Simulation(scene)
     t0 = time.perf_counter()

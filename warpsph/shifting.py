@@ -25,7 +25,13 @@ shift per unit time independent of the step size: a step-count form (dx = -s h^2
 50 x 50 in the viscosity-limited cavity and doubled the velocity noise the pressure solve makes of
 it (measured). A fluid at rest is not shifted. The particle carries its velocity to the new place to
 first order: v_i <- v_i + G_i dx_i, G_i the kernel-gradient-corrected velocity gradient, so a linear
-flow is left unchanged away from walls. Walls enter G_i at the viscosity's wall velocities (2 v_wall -
+flow is left unchanged away from walls. At Re = 1000 (lid-driven cavity, nu = 0.001) a strong shift (A = 2 at
+dt = 1.2 ms) drives the first row under the lid past the lid speed (2.3 x at 1 s) and blows the run
+up at 1.2 s: each step adds G_i dx_i, and the pressure solve moves the particle back without undoing
+it, with too little viscosity to damp the gain; A = 0.7 at dt = 5 ms runs. Bounding the carried
+velocity by the neighbours' range (per component, or in speed) stopped that, but clipped the carry of
+3..13 % of the particles every step at Re = 100 (the local extrema of the velocity noise) and took the
+Re = 100 cavity's u error from 0.0094 to 0.0114 / 0.0168 U, so the carry is not bounded. Walls enter G_i at the viscosity's wall velocities (2 v_wall -
 v~_b on no-slip walls, Adami et al. 2012; v~_b on free-slip ones), recomputed from the step's
 corrected velocity; next to a wall a linear flow is then carried to within the Shepard extrapolation
 error (tests/test_shifting.py). Mass, and with it the density sum,
