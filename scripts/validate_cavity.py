@@ -8,7 +8,7 @@ the Shepard average is printed too), prints RMS and max error over Ghia's interi
 the particles' velocity scatter about the local mean flow (warpsph.sampling.velocity_scatter:
 particle noise), and writes a plot (optional extra `plot`).
 
-  python scripts/validate_cavity.py --end-time 30 --plot cavity_re100.png
+  python scripts/validate_cavity.py --end-time 30 --average 10 --plot cavity_re100.png   (the defaults: the README's bar)
   python scripts/validate_cavity.py --set fluid.vorticity=\\"micropolar\\"
   python scripts/validate_cavity.py --end-time 40 --set "walls[1].velocity=[0.1,0]"   (Re = 10, near Stokes flow)
 
@@ -52,7 +52,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--end-time", type=float, default=30.0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--average", type=float, default=4.0, help="average the profiles over the last AVERAGE seconds (every 0.5 s)")
+    ap.add_argument("--average", type=float, default=10.0, help="average the profiles over the last AVERAGE seconds (every 0.5 s)")
     ap.add_argument("--plot", help="write a PNG of both profiles against Ghia")
     a = ap.parse_args()
     scene = warpsph.load_scene(ROOT / "scenes" / "lid_driven_cavity_2d.toml", overrides=[f"simulation.end_time={a.end_time}"] + a.set)
