@@ -9,8 +9,8 @@ solves it directly (no time stepping, no solver tolerance):
 - L: the viscosity of scenes/lid_driven_cavity_2d.toml, "standard" (METHODS.md) or "consistent"
   (warpsph/forces/viscosity.py), walls at their Adami velocity 2 v_wall - v~_b;
 - G: the DFSPH pressure acceleration sum_j m (kappa_i + kappa_j) gradW_ij + sum_b psi_b kappa_i gradW_ib;
-- D: the DFSPH density rate sum_j m (v_i - v_j) . gradW_ij + sum_b psi_b (v_i - v_b) . gradW_ib,
-  walls at their prescribed velocity;
+- D: the DFSPH density rate sum_j m (v_i - v_j) . gradW_ij + sum_b psi_b (v_i - dx_b/dt) . gradW_ib,
+  walls at rest (the lid's particles stay in place; `sph.density_rate`);
 
 on the start lattice at several resolutions, on the lattice jittered by a fraction of the spacing,
 and on that jittered set after repeated shifting passes at rest, dx = -s h^2 grad C (the step of
@@ -133,14 +133,13 @@ def solve_stokes(c: dict, x: np.ndarray, operator: str, nu: float = 0.01):
     fluid = ~wall
     pressure = [sp.csr_matrix((-mass * g[fluid, a], (i[fluid], j[fluid])), shape=(n, n))
                 - sp.diags(np.bincount(i, weights=weight * g[:, a], minlength=n)) for a in range(2)]
-    div, div_const = [], np.zeros(n)
+    div = []  # walls enter the density rate at rest (dx_b/dt = 0), so D has no wall constant
     for k in range(2):
         d = difference(-weight * g[:, k])
         div.append(d @ fluid_only)
-        div_const += d[:, n:] @ c["vb"][:, k]
     system = sp.bmat([[blocks[0][0], blocks[0][1], pressure[0]], [blocks[1][0], blocks[1][1], pressure[1]],
                       [div[0], div[1], sp.diags(np.full(n, -1e-9))]]).tocsc()  # -1e-9: fixes the pressure level
-    sol = spl.spsolve(system, -np.r_[const[0], const[1], div_const])
+    sol = spl.spsolve(system, -np.r_[const[0], const[1], np.zeros(n)])
     return np.c_[sol[:n], sol[n:2 * n]], rho
 
 

@@ -241,4 +241,7 @@ def test_compressed_particles_are_left_to_the_pressure_solve():
     moved = np.any(sim.fluid_numpy()["position"] != before["position"], axis=1)
     assert compressed.sum() >= 4, compressed.sum()
     assert not moved[compressed].any()
+    shipped = warpsph.Simulation(warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"],
+                                                    overrides=["simulation.particle_radius=0.05"]))
+    assert shipped.solver.shifting.compression_threshold == 1.05
     assert moved[~compressed & (dist < 0.2)].mean() > 0.9

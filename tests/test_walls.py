@@ -146,7 +146,7 @@ def test_density_rate_is_the_rate_of_the_density_sum_under_a_sliding_lid():
     so it enters the rate with dx_b/dt = 0, not with its velocity U (which only the no-slip viscosity and
     the curls see). Couette set-up (lid at U = 1 m/s), the fluid lattice shifted by r / 2 along the
     walls (so no row is centred between wall particles) and moving at u = 0.3 m/s; central difference over
-    +-1 ms. The rows next to the walls slide over the walls' particle rows, so their kernel sums change
+    +-2 ms. The rows next to the walls slide over the walls' particle rows, so their kernel sums change
     (the rate is not zero there); with the lid velocity in the rate the top row would be off by
     psi U |sum_b gradW_ib,x|, about 130 kg/m^3/s."""
     r = 0.01
@@ -154,6 +154,6 @@ def test_density_rate_is_the_rate_of_the_density_sum_under_a_sliding_lid():
     x = sim.fluid_numpy()["position"] + [0.5 * r, 0.0, 0.0]
     u = np.tile([0.3, 0.0, 0.0], (len(x), 1))
     sim.set_fluid_numpy(velocity=u)
-    rate, difference = density_rate_and_difference(sim, 1e-3, lambda t: sim.set_fluid_numpy(position=x + u * t))
+    rate, difference = density_rate_and_difference(sim, 2e-3, lambda t: sim.set_fluid_numpy(position=x + u * t))
     assert np.abs(rate).max() > 20.0, np.abs(rate).max()
     assert np.abs(rate - difference).max() < 1.0, np.abs(rate - difference).max()

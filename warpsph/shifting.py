@@ -16,8 +16,9 @@ moving down it is what the density solve wants too), the dimensionless strength 
 |dx_i| <= 0.1 (2r). The per-step factor A |v|_max dt / h is capped at 0.06: the shift is an
 explicit diffusion of C. Linearised about the h = 4r lattice, a shift step s = A h |v|_max dt [m^2]
 multiplies a position perturbation's Fourier mode by 1 - s lambda, with lambda_max h^2 = 16.0 (2D) and
-17.0 (3D) (alternate lattice planes moving against each other along their normal), so s / h^2 <= 0.06 relaxes every mode without overshoot
-(s lambda_max <= 1; 2D 0.96, 3D 1.02) and 0.125 (2D) is the stability limit. Where the cap binds, a
+17.0 (3D) (alternate lattice planes moving against each other along their normal), so s / h^2 <= 0.06 relaxes every 2D mode without overshoot
+(s lambda_max = 0.96; in 3D 1.02, a 2 % overshoot of the stiffest mode) and 0.125 (2D) / 0.117 (3D)
+is the stability limit. Where the cap binds, a
 shorter dt_max lets more shift act per second (the lid-driven cavity scene). Measured in the lid-driven cavity: 0.06 and 0.09 per step ran for 20..30 s
 at Re = 100; at Re = 1000 (dt = 0.005 s) 0.19 blew up within 0.4 s and 0.1 within 1.3 s, while 0.06
 ran (tests/test_shifting.py runs it). Scaling with |v|_max dt makes the
