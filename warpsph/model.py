@@ -116,6 +116,10 @@ class Model:
     """Per moving obstacle and step: rotation R(t) (mat33) and pivot c(t), v, omega (vec3) packed as
     4 x 3 rows of a mat33 pair; uploaded each step (a few floats per obstacle)."""
 
+    def __post_init__(self):
+        if self.boundary_motion_velocity is None:  # boundaries that do not move (a Model built without ModelBuilder)
+            self.boundary_motion_velocity = wp.zeros(max(self.boundary_count, 1), dtype=wp.vec3, device=self.device)
+
     @property
     def moving(self) -> bool:
         """Whether any boundary particle moves (then the wall grid is rebuilt every step)."""
@@ -304,7 +308,6 @@ class ModelBuilder:
             boundary_psi=psi, boundary_noslip=wp.array(bnoslip.astype(np.float32), dtype=float, device=dev),
             boundary_groups=groups,
             boundary_angular_velocity=wp.zeros(max(len(bpos), 1), dtype=wp.vec3, device=dev),
-            boundary_motion_velocity=wp.zeros(max(len(bpos), 1), dtype=wp.vec3, device=dev),
         )
         if model.moving:
             motion = np.full(len(bpos), -1, dtype=np.int32)

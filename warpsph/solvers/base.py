@@ -83,8 +83,6 @@ class SolverBase:
             setattr(ctx, f"{prefix}_w", nl.pair_w)
         ctx.boundary_position = m.boundary_position
         ctx.boundary_velocity = m.boundary_velocity
-        if m.boundary_motion_velocity is None:  # a Model built by hand: boundaries that do not move
-            m.boundary_motion_velocity = wp.zeros(max(m.boundary_count, 1), dtype=wp.vec3, device=m.device)
         ctx.boundary_motion_velocity = m.boundary_motion_velocity
         ctx.boundary_psi = m.boundary_psi
         ctx.boundary_noslip = m.boundary_noslip
