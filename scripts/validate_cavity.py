@@ -34,10 +34,14 @@ import warpsph  # noqa: E402
 from warpsph.sampling import cavity_centerline_profiles, cavity_stream_function, velocity_scatter  # noqa: E402
 
 
+def mean_profiles(samples):
+    """The time-averaged simulated profiles (u at Ghia's y stations, v at Ghia's x stations) [U]."""
+    return np.mean([s[0][1] for s in samples], axis=0), np.mean([s[1][1] for s in samples], axis=0)
+
+
 def errors(samples):
     """(u RMS, u max, v RMS, v max) errors of the time-averaged profiles against Ghia, in units of U = 1 m/s."""
-    u = np.mean([s[0][1] for s in samples], axis=0)
-    v = np.mean([s[1][1] for s in samples], axis=0)
+    u, v = mean_profiles(samples)
     eu, ev = u - samples[0][0][2], v - samples[0][1][2]
     return float(np.sqrt(np.mean(eu**2))), float(np.abs(eu).max()), float(np.sqrt(np.mean(ev**2))), float(np.abs(ev).max())
 
@@ -81,7 +85,7 @@ def main() -> int:
     print(f"u on x=0.5: RMS {urms:.4f} U, max {umax:.4f} U;  v on y=0.5: RMS {vrms:.4f} U, max {vmax:.4f} U")
     print("  (Shepard-averaged profiles instead of MLS: u RMS {:.4f} U, max {:.4f} U; v RMS {:.4f} U, max {:.4f} U)".format(*errors(shepard)))
     (y, _, ur), (x, _, vr) = samples[0]
-    u_mean, v_mean = np.mean([s[0][1] for s in samples], axis=0), np.mean([s[1][1] for s in samples], axis=0)
+    u_mean, v_mean = mean_profiles(samples)
     print("  u - u_Ghia at y = " + " ".join(f"{yy:.3f}:{e:+.3f}" for yy, e in zip(y, u_mean - ur)))
     print("  v - v_Ghia at x = " + " ".join(f"{xx:.3f}:{e:+.3f}" for xx, e in zip(x, v_mean - vr)))
     psi = np.mean(psis, axis=0) / lid
