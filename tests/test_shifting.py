@@ -191,10 +191,11 @@ def test_next_to_walls_a_couette_flow_is_carried_to_the_extrapolation_error():
 
 
 def test_the_per_step_cap_keeps_a_strong_shift_stable():
-    """The per-step factor A |v|_max dt / h is capped at 0.06 (MAX_STEP_FACTOR). The Re = 1000 cavity
-    at 25 x 25 (dt = 0.005 s) with A = 6, a factor of 0.75 per step uncapped, runs 1 s with the
-    density error below 10 % (measured: uncapped, the same run blew up at 0.6 s; at 50 x 50 uncapped
-    A = 1.5, 0.19 per step, blew up within 0.4 s and a cap of 0.1 within 1.3 s)."""
+    """The factor A |v|_max dt / h is capped at 0.06 per pass (MAX_STEP_FACTOR), at most 8 passes per
+    step. The Re = 1000 cavity at 25 x 25 (dt = 0.005 s) with A = 6, a factor of 0.75 per step, shifts
+    in 8 passes of 0.06 and runs 1 s with the density error below 10 % (measured: in one uncapped pass
+    the same run blew up at 0.6 s; at 50 x 50 one pass of 0.19 per step, A = 1.5, blew up within 0.4 s
+    and a cap of 0.1 within 1.3 s)."""
     from warpsph.shifting import MAX_STEP_FACTOR
 
     assert MAX_STEP_FACTOR == 0.06
@@ -210,13 +211,20 @@ def test_the_cap_is_the_step_that_relaxes_the_stiffest_lattice_mode_without_over
     1 - s lambda. The stiffest mode has alternate columns moving against each other along x
     (displacement eps (-1)^ix e_x), with lambda h^2 = 15.96 from the kernel's Hessian
     (sum_j (m / rho0) H_W(x_j) (1 - cos k.x_j), k = pi / 2r). With s = 0.03 h^2 the mode keeps
-    1 - 0.03 x 15.96 = 0.52 of its amplitude; with s = 0.06 h^2 (the cap) 0.04, the same sign; asked for
-    s = 0.5 h^2 (1 - 0.5 x 15.96 = -7: an explosive overshoot) the cap keeps it at 0.04."""
+    1 - 0.03 x 15.96 = 0.52 of its amplitude; with s = 0.06 h^2 (the cap) 0.04, the same sign. A step
+    asked for more is split into passes of at most the cap, each at fresh pair data: s = 0.1 h^2 runs
+    as two passes of 0.05 h^2, (1 - 0.05 x 15.96)^2 = 0.040; s = 0.5 h^2 in one pass
+    (1 - 0.5 x 15.96 = -7) would be an explosive overshoot, as 8 passes of 0.06 h^2 (MAX_PASSES, then
+    capped) it keeps 0.04^8 ~ 0."""
+    from warpsph.shifting import MAX_PASSES
+
+    assert MAX_PASSES == 8
     sim = box(periodic=True)
     x0 = sim.fluid_numpy()["position"]
     sign = (-1.0) ** np.round((x0[:, 0] - R) / DX)
     eps = 1e-3 * DX
-    for strength, expected in ((0.03, 1 - 0.03 * 15.96), (0.06, 1 - 0.06 * 15.96), (0.5, 1 - 0.06 * 15.96)):
+    for strength, expected in ((0.03, 1 - 0.03 * 15.96), (0.06, 1 - 0.06 * 15.96), (0.1, (1 - 0.05 * 15.96) ** 2),
+                               (0.5, (1 - 0.06 * 15.96) ** 8)):
         sim.set_fluid_numpy(position=x0 + np.c_[eps * sign, np.zeros((len(sign), 2))])
         shift(sim, strength)
         ratio = float(np.mean((sim.fluid_numpy()["position"][:, 0] - x0[:, 0]) * sign) / eps)

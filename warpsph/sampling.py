@@ -23,12 +23,52 @@ def interpolate(points, positions, values, *, mass, density, h: float, dimension
     x = np.asarray(positions, dtype=np.float64)
     f = np.asarray(values, dtype=np.float64)
     vol = np.broadcast_to(np.asarray(mass, dtype=np.float64), (len(x),)) / np.asarray(density, dtype=np.float64)
-    out = np.full((len(points),) + f.shape[1:], np.nan)
-    for k, p in enumerate(points):
-        r = np.linalg.norm(x - p, axis=1)
-        near = r < h
-        out[k] = _fit(p, x[near], f[near], vol[near] * cubic_w_numpy(r[near], h, dimension), h, dimension, order)
-    return out
+    k, j, r = pairs_within(points, x, h, dimension)
+    w = vol[j] * cubic_w_numpy(r, h, dimension)
+    flat = f.reshape(len(x), -1)
+    weight = np.bincount(k, weights=w, minlength=len(points))
+    total = np.stack([np.bincount(k, weights=w * flat[j, c], minlength=len(points)) for c in range(flat.shape[1])], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(weight[:, None] > 0, total / weight[:, None], np.nan)
+    if order == 1:
+        basis = np.c_[np.ones(len(k)), (x[j] - points[k])[:, :dimension] / h]  # scaled for conditioning
+        nb = dimension + 1
+        moment = np.stack([np.bincount(k, weights=w * basis[:, a] * basis[:, b], minlength=len(points))
+                           for a in range(nb) for b in range(nb)], axis=1).reshape(-1, nb, nb)
+        rhs = np.stack([np.stack([np.bincount(k, weights=w * basis[:, a] * flat[j, c], minlength=len(points))
+                                  for c in range(flat.shape[1])], axis=1) for a in range(nb)], axis=1)  # (k, nb, c)
+        ok = weight > 0
+        ok[ok] = np.linalg.cond(moment[ok]) < 1e8
+        if ok.any():
+            out[ok] = np.linalg.solve(moment[ok], rhs[ok])[:, 0, :]
+    return out.reshape((len(points),) + f.shape[1:])
+
+
+def pairs_within(points, positions, h: float, dimension: int):
+    """All (point k, particle j, distance r) with |points_k - positions_j| < h, found through cells of
+    size h (the 3^d cells around each point); points (k, 3), positions (n, 3) [m]."""
+    d = dimension
+    lo = np.minimum(points[:, :d].min(axis=0), positions[:, :d].min(axis=0)) - h
+    cell_j = np.floor((positions[:, :d] - lo) / h).astype(np.int64)
+    cell_k = np.floor((points[:, :d] - lo) / h).astype(np.int64)
+    dims = np.maximum(cell_j.max(axis=0), cell_k.max(axis=0)) + 3
+    strides = np.cumprod(np.r_[1, dims[:-1]])
+    key_j = cell_j @ strides
+    order = np.argsort(key_j, kind="stable")
+    sorted_keys = key_j[order]
+    ks, js = [], []
+    for offset in np.stack(np.meshgrid(*[[-1, 0, 1]] * d, indexing="ij"), -1).reshape(-1, d):
+        key = (cell_k + offset) @ strides
+        first = np.searchsorted(sorted_keys, key, side="left")
+        count = np.searchsorted(sorted_keys, key, side="right") - first
+        kk = np.repeat(np.arange(len(points)), count)
+        start = np.repeat(first - np.cumsum(count) + count, count)  # each run's first index, repeated
+        ks.append(kk)
+        js.append(order[start + np.arange(len(kk))])
+    k, j = np.concatenate(ks), np.concatenate(js)
+    r = np.linalg.norm(positions[j] - points[k], axis=1)
+    near = r < h
+    return k[near], j[near], r[near]
 
 
 def _fit(p, x, f, w, h: float, dimension: int, order: int):

@@ -70,24 +70,26 @@ class SolverBase:
             self.boundary_neighbors.mark_reachable_cells(m.boundary_position)  # static walls only
         self.boundary_neighbors.build(state.position, m.boundary_position, rebuild_grid=m.moving or not self._boundary_grid_built)
         self._boundary_grid_built = True
-        ctx = SPHContext()
-        ctx.kp = m.kernel
-        ctx.mass = m.particle_mass
-        ctx.rest_density = m.rest_density
-        ctx.dimension = m.dimension
+        fields = {"kp": m.kernel, "mass": m.particle_mass, "rest_density": m.rest_density, "dimension": m.dimension,
+                  "boundary_position": m.boundary_position, "boundary_velocity": m.boundary_velocity,
+                  "boundary_motion_velocity": m.boundary_motion_velocity, "boundary_psi": m.boundary_psi,
+                  "boundary_noslip": m.boundary_noslip, "boundary_angular_velocity": m.boundary_angular_velocity}
         for prefix, nl in (("fluid", self.fluid_neighbors), ("boundary", self.boundary_neighbors)):
-            setattr(ctx, f"{prefix}_offsets", nl.offsets)
-            setattr(ctx, f"{prefix}_indices", nl.indices)
-            setattr(ctx, f"{prefix}_x", nl.pair_x)
-            setattr(ctx, f"{prefix}_grad", nl.pair_grad)
-            setattr(ctx, f"{prefix}_w", nl.pair_w)
-        ctx.boundary_position = m.boundary_position
-        ctx.boundary_velocity = m.boundary_velocity
-        ctx.boundary_motion_velocity = m.boundary_motion_velocity
-        ctx.boundary_psi = m.boundary_psi
-        ctx.boundary_noslip = m.boundary_noslip
-        ctx.boundary_angular_velocity = m.boundary_angular_velocity
-        self.ctx = ctx
+            fields.update({f"{prefix}_offsets": nl.offsets, f"{prefix}_indices": nl.indices, f"{prefix}_x": nl.pair_x,
+                           f"{prefix}_grad": nl.pair_grad, f"{prefix}_w": nl.pair_w})
+        if self.ctx is None:
+            self.ctx = SPHContext()
+        for name, value in fields.items():  # the context persists; only what was reallocated is re-set
+            if getattr(self.ctx, name) is not value:
+                setattr(self.ctx, name, value)
+
+    def refresh_pairs(self, state) -> None:
+        """After a small move of the fluid (a particle-shifting pass): this step's pairs' x_ij, gradW_ij,
+        W_ij and the density at the current positions, keeping the pairs (`NeighborList.refresh`)."""
+        m = self.model
+        self.fluid_neighbors.refresh(state.position, state.position)
+        self.boundary_neighbors.refresh(state.position, m.boundary_position)
+        self.compute_density(state)
 
     def compute_density(self, state) -> None:
         wp.launch(density_kernel, dim=self.model.fluid_count, inputs=[self.ctx, state.position], outputs=[state.density], device=self.model.device)

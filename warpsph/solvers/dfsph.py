@@ -87,6 +87,10 @@ def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
     instead (as SPlisHSPlasH does), others from 0.
     """
     i = wp.tid()
+    if warm_scale > 0.0 and tension != 0:  # the warm start re-applies the stiffness whatever the residual's sign
+        kappa_step[i] = warm_scale * kappa[i]
+        kappa[i] = 0.0
+        return
     rate = density_rate(ctx, i, x, v)
     k = float(0.0)
     err = float(0.0)
@@ -158,17 +162,18 @@ class SolverDFSPH(SolverBase):
         self.min_neighbors = 20 if model.dimension == 3 else 7
         self._last_dt = {"density": None, "divergence": None}
 
-    def _residual(self, state, kappa, dt: float, divergence: bool, warm_scale: float) -> None:
-        wp.launch(dfsph_residual_kernel, dim=self.model.fluid_count,
-                  inputs=[self.ctx, state.position, state.velocity, state.density, self.factor, self.neighbor_count,
-                          float(dt), int(divergence), self.min_neighbors, float(warm_scale),
-                          int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
-                          self.model.fluid_count, self.excess_sum],
-                  outputs=[self.kappa_step, kappa, self.error_sum], device=self.model.device)
-
-    def _correct(self, state, kappa, dt: float) -> None:
-        wp.launch(dfsph_correct_kernel, dim=self.model.fluid_count, inputs=[self.ctx, state.position, self.kappa_step, float(dt)],
-                  outputs=[state.velocity, kappa], device=self.model.device)
+    def _launches(self, state, kappa, dt: float, divergence: bool, warm_scale: float):
+        """The solve's residual and correction launches, recorded once and replayed every iteration."""
+        m = self.model
+        residual = wp.launch(dfsph_residual_kernel, dim=m.fluid_count,
+                             inputs=[self.ctx, state.position, state.velocity, state.density, self.factor, self.neighbor_count,
+                                     float(dt), int(divergence), self.min_neighbors, float(warm_scale),
+                                     int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
+                                     m.fluid_count, self.excess_sum],
+                             outputs=[self.kappa_step, kappa, self.error_sum], device=m.device, record_cmd=True)
+        correct = wp.launch(dfsph_correct_kernel, dim=m.fluid_count, inputs=[self.ctx, state.position, self.kappa_step, float(dt)],
+                            outputs=[state.velocity, kappa], device=m.device, record_cmd=True)
+        return residual, correct
 
     def _solve(self, state, kappa: wp.array, dt: float, *, divergence: bool, tolerance: float, warm: float,
                min_iterations: int) -> tuple[int, float]:
@@ -181,18 +186,21 @@ class SolverDFSPH(SolverBase):
             # its dt (~ 1/dt^2 density, ~ 1/dt divergence). A longer step gets the correction rescaled
             # (SPlisHSPlasH's rule); a shorter one keeps the pressure (rescaling up would over-correct)
             scale = warm * min(1.0, (last / dt) ** (1 if divergence else 2))
-            self._residual(state, kappa, dt, divergence, scale)
-            self._correct(state, kappa, dt)
+            residual, correct = self._launches(state, kappa, dt, divergence, scale)
+            residual.launch()
+            correct.launch()
+            residual.set_param_by_name("warm_scale", 0.0)
         else:
             kappa.zero_()
+            residual, correct = self._launches(state, kappa, dt, divergence, 0.0)
         it = 0
         while True:
             self.error_sum.zero_()
-            self._residual(state, kappa, dt, divergence, 0.0)
+            residual.launch()
             err = float(self.error_sum.numpy()[0]) / max(self.model.fluid_count, 1)
             if (err <= tolerance and it >= min_iterations) or it >= opt["max_iterations"]:
                 return it, err
-            self._correct(state, kappa, dt)
+            correct.launch()
             it += 1
 
     def step(self, state, *, dt_limit: float = math.inf) -> StepInfo:
