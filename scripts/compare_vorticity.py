@@ -57,8 +57,8 @@ RE1000 = ("fluid.shifting=0.7", "simulation.dt_max=0.005")
 
 
 def run_cavity(method: str, end_time: float, radius: float):
-    # the scene's Re = 1000 variant: shifting A = 0.7 at dt_max = 5 ms, where the per-step cap lets about
-    # A = 0.5 act (the scene's A = 2 at 1.2 ms is for Re = 100 and blows up at Re = 1000)
+    # the scene's Re = 1000 variant: shifting A = 0.7 at dt_max = 5 ms, two passes per step (the scene's
+    # A = 2 is for Re = 100 and blows up at Re = 1000)
     overrides = [f"simulation.end_time={end_time}", "fluid.viscosity=0.001", f"simulation.particle_radius={radius}",
                  *RE1000] + SETTINGS[method]
     scene = warpsph.load_scene(ROOT / "scenes" / "lid_driven_cavity_2d.toml", overrides=overrides)

@@ -253,3 +253,53 @@ def test_compressed_particles_are_left_to_the_pressure_solve():
                                                     overrides=["simulation.particle_radius=0.05"]))
     assert shipped.solver.shifting.compression_threshold == 1.05
     assert moved[~compressed & (dist < 0.2)].mean() > 0.9
+
+
+def test_a_later_pass_sees_the_pairs_and_density_at_the_moved_positions():
+    """Between passes the solver recomputes x_ij, W_ij, gradW_ij and rho_i of the step's pairs at the
+    moved positions (`refresh_pairs`) instead of searching again. After random moves of up to 0.05 h
+    (a pass's largest, 0.1 (2r)) in the cavity, the refreshed pair data must equal a fresh build's for
+    every kept pair to float32 round-off, and rho_i must equal the fresh density sum minus the W of the
+    pairs that the moves brought within h (rho_fresh - rho_refreshed = sum over new pairs of m W_ij
+    or psi_b W_ib; two particles closing by at most 0.1 h end beyond 0.9 h, where
+    W / W(0) <= 2 (0.1)^3 = 0.002)."""
+    scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"], overrides=["simulation.particle_radius=0.02"])
+    sim = warpsph.Simulation(scene)
+    sim.step()
+    solver, state, m = sim.solver, sim.state, sim.model
+    h = m.support_radius
+    solver.update_neighbors(state)
+    rng = np.random.default_rng(5)
+    x = state.position.numpy()
+    step = rng.normal(size=x.shape) * np.array([1.0, 1.0, 0.0])
+    step *= (0.05 * h * rng.random(len(x)) / np.linalg.norm(step, axis=1))[:, None]
+    state.position.assign(x + step.astype(np.float32))
+
+    def pairs(nl):
+        off, idx = nl.offsets.numpy(), nl.indices.numpy()
+        rows = np.repeat(np.arange(len(off) - 1), np.diff(off))
+        return {(i, j): n for n, (i, j) in enumerate(zip(rows, idx))}, nl.pair_x.numpy().copy(), nl.pair_w.numpy().copy(), nl.pair_grad.numpy().copy()
+
+    solver.refresh_pairs(state)
+    kept = [pairs(solver.fluid_neighbors), pairs(solver.boundary_neighbors)]
+    rho_refreshed = state.density.numpy().copy()
+    solver.update_neighbors(state)
+    solver.compute_density(state)
+    fresh = [pairs(solver.fluid_neighbors), pairs(solver.boundary_neighbors)]
+    missing = np.zeros(m.fluid_count)
+    psi = m.boundary_psi.numpy()
+    w0 = float(warpsph.sph.cubic_w_numpy(0.0, h, 2))
+    compared = 0
+    for (old, ox, ow, og), (new, nx, nw, ng), weight in zip(kept, fresh, (lambda j: m.particle_mass, lambda b: psi[b])):
+        for (i, j), n in new.items():
+            if (i, j) in old:
+                k = old[(i, j)]
+                assert np.abs(ox[k] - nx[n]).max() < 1e-6 * h and abs(ow[k] - nw[n]) < 1e-5 * w0
+                assert np.abs(og[k] - ng[n]).max() < 1e-5 * w0 / h
+                compared += 1
+            else:
+                assert nw[n] < 2e-3 * w0
+                missing[i] += weight(j) * nw[n]
+        assert all(key in new or ow[k] < 2e-3 * w0 for key, k in old.items())  # pairs that left h keep W ~ 0
+    assert compared > 5 * m.fluid_count
+    np.testing.assert_allclose(state.density.numpy() - rho_refreshed, missing, atol=1e-3)  # kg/m^3, float32 sums of ~1000

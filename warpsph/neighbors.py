@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .sph import KernelParams, cubic_grad, cubic_w, displacement
+from .sph import KernelParams, store_pair
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -80,16 +80,6 @@ def query_neighbors(grid: wp.uint64, query: wp.array(dtype=wp.vec3), points: wp.
     wp.atomic_max(largest, 0, c)
 
 
-@wp.func
-def store_pair(xi: wp.vec3, xj: wp.vec3, n: int, kp: KernelParams, pair_x: wp.array(dtype=wp.vec3),
-               pair_grad: wp.array(dtype=wp.vec3), pair_w: wp.array(dtype=float)):
-    """Pair entry n: x_ij (minimum image), gradW_ij, W_ij."""
-    d = displacement(xi, xj, kp.period)
-    pair_x[n] = d
-    pair_grad[n] = cubic_grad(d, kp)
-    pair_w[n] = cubic_w(wp.length(d), kp)
-
-
 @wp.kernel
 def compact_neighbors(query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3), scratch: wp.array(dtype=int),
                       counts: wp.array(dtype=int), offsets: wp.array(dtype=int), stride: int, kp: KernelParams,
@@ -103,17 +93,6 @@ def compact_neighbors(query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.
         j = scratch[i * stride + c]
         indices[start + c] = j
         store_pair(xi, points[j], start + c, kp, pair_x, pair_grad, pair_w)
-
-
-@wp.kernel
-def refresh_pairs(query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3), offsets: wp.array(dtype=int),
-                  indices: wp.array(dtype=int), kp: KernelParams, pair_x: wp.array(dtype=wp.vec3),
-                  pair_grad: wp.array(dtype=wp.vec3), pair_w: wp.array(dtype=float)):
-    """x_ij, gradW_ij and W_ij of the listed pairs at the points' current positions (same pairs)."""
-    i = wp.tid()
-    xi = query[i]
-    for n in range(offsets[i], offsets[i + 1]):
-        store_pair(xi, points[indices[n]], n, kp, pair_x, pair_grad, pair_w)
 
 
 class NeighborList:
@@ -208,15 +187,6 @@ class NeighborList:
             self._allocate_pairs(int(self.total * 1.25) + 16)
         wp.launch(compact_neighbors, dim=n, inputs=[query, points, self.scratch, self.counts, self.offsets, self.stride, self.kernel],
                   outputs=[self.indices, self.pair_x, self.pair_grad, self.pair_w], device=dev)
-
-    def refresh(self, query: wp.array, points: wp.array) -> None:
-        """Recompute the pair data (x_ij, gradW_ij, W_ij) of the listed pairs at moved positions, keeping
-        the pairs: valid for moves small against h (a pair that comes within h is missed; its W is ~0)."""
-        n = query.shape[0]
-        if n == 0 or points.shape[0] == 0 or self.total == 0:
-            return
-        wp.launch(refresh_pairs, dim=n, inputs=[query, points, self.offsets, self.indices, self.kernel],
-                  outputs=[self.pair_x, self.pair_grad, self.pair_w], device=self.device)
 
 
 @wp.kernel

@@ -23,7 +23,7 @@ is the stability limit. Measured in the lid-driven cavity (one pass per step): 0
 at Re = 100; at Re = 1000 (dt = 0.005 s) 0.19 blew up within 0.4 s and 0.1 within 1.3 s, while 0.06
 ran (tests/test_shifting.py runs it). A later pass keeps the step's pairs and recomputes x_ij, W_ij and
 gradW_ij from the moved positions: a pass moves a particle by at most 0.05 h, so a pair it brings within
-h has W below 3e-4 of W(0) and is left out until the next step's neighbour search. Scaling with |v|_max dt makes the
+h ends beyond 0.9 h, where W <= 0.002 W(0), and is left out until the next step's neighbour search. Scaling with |v|_max dt makes the
 shift per unit time independent of the step size: a step-count form (dx = -s h^2 grad C) shifted 4 x more per second at 100 x 100 than at
 50 x 50 in the viscosity-limited cavity and doubled the velocity noise the pressure solve makes of
 it (measured). A fluid at rest is not shifted. The particle carries its velocity to the new place to

@@ -87,6 +87,16 @@ def displacement(xi: wp.vec3, xj: wp.vec3, period: wp.vec3) -> wp.vec3:
     return wp.vec3(wrap_component(d[0], period[0]), wrap_component(d[1], period[1]), wrap_component(d[2], period[2]))
 
 
+@wp.func
+def store_pair(xi: wp.vec3, xj: wp.vec3, n: int, kp: KernelParams, pair_x: wp.array(dtype=wp.vec3),
+               pair_grad: wp.array(dtype=wp.vec3), pair_w: wp.array(dtype=float)):
+    """Pair entry n: x_ij (minimum image), gradW_ij, W_ij."""
+    d = displacement(xi, xj, kp.period)
+    pair_x[n] = d
+    pair_grad[n] = cubic_grad(d, kp)
+    pair_w[n] = cubic_w(wp.length(d), kp)
+
+
 @wp.struct
 class SPHContext:
     """What every SPH pass reads: kernel constants, fluid constants, this step's CSR lists, walls.

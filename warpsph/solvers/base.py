@@ -10,7 +10,7 @@ import warp as wp
 from ..errors import SimulationError
 from ..neighbors import NeighborList
 from ..sph import SPHContext
-from .common import add_scaled_kernel, advect_kernel, density_kernel, fill_gravity_kernel, step_stats_kernel
+from .common import add_scaled_kernel, advect_kernel, density_kernel, fill_gravity_kernel, refresh_pairs_density_kernel, step_stats_kernel
 
 
 @dataclass
@@ -85,11 +85,10 @@ class SolverBase:
 
     def refresh_pairs(self, state) -> None:
         """After a small move of the fluid (a particle-shifting pass): this step's pairs' x_ij, gradW_ij,
-        W_ij and the density at the current positions, keeping the pairs (`NeighborList.refresh`)."""
-        m = self.model
-        self.fluid_neighbors.refresh(state.position, state.position)
-        self.boundary_neighbors.refresh(state.position, m.boundary_position)
-        self.compute_density(state)
+        W_ij and the density at the current positions, keeping the pairs: valid for moves small against h
+        (a pair that comes within h is missed until the next neighbour search; its W is ~0)."""
+        wp.launch(refresh_pairs_density_kernel, dim=self.model.fluid_count, inputs=[self.ctx, state.position],
+                  outputs=[state.density], device=self.model.device)
 
     def compute_density(self, state) -> None:
         wp.launch(density_kernel, dim=self.model.fluid_count, inputs=[self.ctx, state.position], outputs=[state.density], device=self.model.device)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..sph import SPHContext, cubic_w
+from ..sph import SPHContext, cubic_w, store_pair
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -17,6 +17,23 @@ def density_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.arra
         rho += ctx.mass * ctx.fluid_w[n]
     for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
         b = ctx.boundary_indices[n]
+        rho += ctx.boundary_psi[b] * ctx.boundary_w[n]
+    density[i] = rho
+
+
+@wp.kernel
+def refresh_pairs_density_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
+    """After a small move of the fluid, keeping this step's pairs: x_ij, gradW_ij, W_ij of every listed
+    fluid and boundary pair at the current positions, and rho_i (as `density_kernel`) from them."""
+    i = wp.tid()
+    xi = x[i]
+    rho = ctx.mass * cubic_w(0.0, ctx.kp)
+    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+        store_pair(xi, x[ctx.fluid_indices[n]], n, ctx.kp, ctx.fluid_x, ctx.fluid_grad, ctx.fluid_w)
+        rho += ctx.mass * ctx.fluid_w[n]
+    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        b = ctx.boundary_indices[n]
+        store_pair(xi, ctx.boundary_position[b], n, ctx.kp, ctx.boundary_x, ctx.boundary_grad, ctx.boundary_w)
         rho += ctx.boundary_psi[b] * ctx.boundary_w[n]
     density[i] = rho
 
