@@ -8,7 +8,7 @@ the Shepard average is printed too), prints RMS and max error over Ghia's interi
 the particles' velocity scatter about the local mean flow (warpsph.sampling.velocity_scatter:
 particle noise), and writes a plot (optional extra `plot`).
 
-  python scripts/validate_cavity.py --end-time 30 --average 10 --plot cavity_re100.png   (the defaults: the README's bar)
+  python scripts/validate_cavity.py --end-time 20 --average 5 --plot cavity_re100.png   (the defaults: the README's bar)
   python scripts/validate_cavity.py --set fluid.vorticity=\\"micropolar\\"
   python scripts/validate_cavity.py --end-time 40 --set "walls[1].velocity=[0.1,0]"   (Re = 10, near Stokes flow)
 
@@ -34,6 +34,9 @@ import warpsph  # noqa: E402
 from warpsph.sampling import cavity_centerline_profiles, cavity_stream_function, velocity_scatter  # noqa: E402
 
 
+SAMPLE_EVERY = 0.1  # s between profile samples: the particle noise at a station decorrelates within 0.2 s (measured)
+
+
 def mean_profiles(samples):
     """The time-averaged simulated profiles (u at Ghia's y stations, v at Ghia's x stations) [U]."""
     return np.mean([s[0][1] for s in samples], axis=0), np.mean([s[1][1] for s in samples], axis=0)
@@ -54,9 +57,10 @@ def in_lid_units(profiles, lid: float):
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--end-time", type=float, default=30.0)
+    ap.add_argument("--end-time", type=float, default=20.0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--average", type=float, default=10.0, help="average the profiles over the last AVERAGE seconds (every 0.5 s)")
+    ap.add_argument("--average", type=float, default=5.0,
+                    help="average the profiles over the last AVERAGE seconds (every 0.1 s; the stream function every 0.5 s)")
     ap.add_argument("--plot", help="write a PNG of both profiles against Ghia")
     a = ap.parse_args()
     scene = warpsph.load_scene(ROOT / "scenes" / "lid_driven_cavity_2d.toml", overrides=[f"simulation.end_time={a.end_time}"] + a.set)
@@ -66,11 +70,16 @@ def main() -> int:
     steps = sim.run(end_time=start).steps
     samples, shepard, psis = [], [], []
     lid = max(float(np.linalg.norm(w.velocity)) for w in scene.walls)  # the lid's speed U [m/s]
-    for t in np.arange(start + 0.5, a.end_time + 1e-9, 0.5) if a.average > 0 else [a.end_time]:
+    analysis = 0.0
+    times = start + SAMPLE_EVERY * np.arange(1, int(round(a.average / SAMPLE_EVERY)) + 1) if a.average > 0 else [a.end_time]
+    for k, t in enumerate(times):
         steps += sim.run(end_time=float(t)).steps
+        t1 = time.perf_counter()
         samples.append(in_lid_units(cavity_centerline_profiles(sim), lid))
         shepard.append(in_lid_units(cavity_centerline_profiles(sim, order=0), lid))
-        psis.append(cavity_stream_function(sim, n=101, order=1, lid_speed=lid)[2])
+        if (k + 1) % 5 == 0 or k == len(times) - 1:
+            psis.append(cavity_stream_function(sim, n=101, order=1, lid_speed=lid)[2])
+        analysis += time.perf_counter() - t1
     wall = time.perf_counter() - t0
     ke = [d["kinetic_energy"] for d in sim.frame_diagnostics]
     per_s = int(round(scene.simulation.fps))
@@ -78,8 +87,9 @@ def main() -> int:
     urms, umax, vrms, vmax = errors(samples)
     reynolds = lid / scene.fluid.viscosity if scene.fluid.viscosity > 0 else float("inf")
     print(f"cavity Re = {reynolds:g}: {sim.model.fluid_count} fluid particles, vorticity={scene.fluid.vorticity}, {steps} steps, "
-          f"{a.end_time:g} s simulated in {wall:.0f} s wall; kinetic energy change over the last second {100 * drift:.2f} %")
-    print(f"profiles averaged over {len(samples)} samples in the last {a.average:g} s")
+          f"{a.end_time:g} s simulated in {wall:.0f} s wall ({wall - analysis:.0f} s simulating, {analysis:.0f} s sampling); "
+          f"kinetic energy change over the last second {100 * drift:.2f} %")
+    print(f"profiles averaged over {len(samples)} samples in the last {a.average:g} s; the stream function over {len(psis)}")
     if abs(reynolds - 100.0) > 1e-6:
         print("  (the Ghia comparison below is for Re = 100; at another Re read the stream function line)")
     print(f"u on x=0.5: RMS {urms:.4f} U, max {umax:.4f} U;  v on y=0.5: RMS {vrms:.4f} U, max {vmax:.4f} U")

@@ -100,19 +100,18 @@ def test_free_slip_wall_carries_no_shear_with_the_consistent_operator():
 def test_coarse_lid_driven_cavity_against_ghia():
     """Lid-driven cavity, Re = U L / nu = 100, 25 x 25 particles (2r = 0.04), classical SPH (the shipped
     scene: DFSPH with tension, particle shifting and the consistent viscosity, no vorticity method): the
-    profiles u on x = 0.5 and v on y = 0.5, averaged over t = 12..16 s (the SPH flow keeps fluctuating
-    by a few per cent around its steady state), are within RMS 0.07 U of Ghia et al. (1982) (measured:
-    0.051 / 0.021 U; with shifting A = 0.7 and the lid velocity in the density rate 0.040 / 0.022 U;
-    plain DFSPH 0.042 / 0.026 U). This is the coarse version of scripts/validate_cavity.py (bar 0.01 U
-    at 50 x 50): at 2r = 0.04 the near-lid stations y >= 0.96 lie within one particle spacing of the
-    wall. dt_max = 0.0024 s instead of the scene's 0.0012: with h twice as long the per-step shift cap
-    (A |v|_max dt / h <= 0.06) lets A = 2 act in full at twice the step."""
+    profiles u on x = 0.5 and v on y = 0.5, averaged over t = 12..16 s every 0.1 s (the SPH flow keeps
+    fluctuating by a few per cent around its steady state), are within RMS 0.07 U of Ghia et al. (1982)
+    (measured: 0.058 / 0.028 U with A = 3; with A = 2, sampled every 0.5 s, 0.051 / 0.021 U; with shifting A = 0.7 and the
+    lid velocity in the density rate 0.040 / 0.022 U; plain DFSPH 0.042 / 0.026 U). This is the coarse
+    version of scripts/validate_cavity.py (bar 0.01 U at 50 x 50): at 2r = 0.04 the near-lid stations
+    y >= 0.96 lie within one particle spacing of the wall."""
     scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"],
-                               overrides=["simulation.particle_radius=0.02", "simulation.end_time=16.0", "simulation.dt_max=0.0024"])
+                               overrides=["simulation.particle_radius=0.02", "simulation.end_time=16.0"])
     sim = warpsph.Simulation(scene)
     sim.run(end_time=12.0)
     samples = []
-    for t in np.arange(12.5, 16.01, 0.5):
+    for t in 12.0 + 0.1 * np.arange(1, 41):
         sim.run(end_time=float(t))
         (_, u, u_ref), (_, v, v_ref) = cavity_centerline_profiles(sim)  # first-order (MLS) interpolation
         samples.append((u, u_ref, v, v_ref))
