@@ -258,7 +258,7 @@ def test_compressed_particles_are_left_to_the_pressure_solve():
 def test_a_later_pass_sees_the_pairs_and_density_at_the_moved_positions():
     """Between passes the solver recomputes x_ij, W_ij, gradW_ij and rho_i of the step's pairs at the
     moved positions (`refresh_pairs`) instead of searching again. After random moves of up to 0.05 h
-    (a pass's largest, 0.1 (2r)) in the cavity, the refreshed pair data must equal a fresh build's for
+    (a step's largest, 0.1 (2r), over all its passes) in the cavity, the refreshed pair data must equal a fresh build's for
     every kept pair to float32 round-off, and rho_i must equal the fresh density sum minus the W of the
     pairs that the moves brought within h (rho_fresh - rho_refreshed = sum over new pairs of m W_ij
     or psi_b W_ib; two particles closing by at most 0.1 h end beyond 0.9 h, where

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .parallel import REDUCTION_SLOTS, launch_particles
 from .sph import KernelParams, store_pair
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -45,14 +46,14 @@ def image_offset(image: int, period: wp.vec3) -> wp.vec3:
 
 
 @wp.kernel
-def query_neighbors(grid: wp.uint64, query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3),
+def query_neighbors(first: int, grid: wp.uint64, query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3),
                     lo: wp.vec3, hi: wp.vec3, period: wp.vec3, h: float, exclude_self: int, stride: int,
                     near: wp.array(dtype=wp.uint8), near_dims: wp.vec3i,
                     scratch: wp.array(dtype=int), counts: wp.array(dtype=int), largest: wp.array(dtype=int)):
     """One grid query per particle: neighbours into a fixed-stride scratch (the true count is kept
     even when it exceeds the stride, so the caller can grow the stride and query again).
     With a `near` mask (near_dims[0] > 0), particles in cells no point can reach skip the query."""
-    i = wp.tid()
+    i = first + wp.tid()
     x = query[i]
     c = int(0)
     if near_dims[0] > 0:
@@ -81,12 +82,12 @@ def query_neighbors(grid: wp.uint64, query: wp.array(dtype=wp.vec3), points: wp.
 
 
 @wp.kernel
-def compact_neighbors(query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3), scratch: wp.array(dtype=int),
+def compact_neighbors(first: int, query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3), scratch: wp.array(dtype=int),
                       counts: wp.array(dtype=int), offsets: wp.array(dtype=int), stride: int, kp: KernelParams,
                       indices: wp.array(dtype=int), pair_x: wp.array(dtype=wp.vec3), pair_grad: wp.array(dtype=wp.vec3),
                       pair_w: wp.array(dtype=float)):
     """Scratch -> CSR, with x_ij, gradW_ij and W_ij per pair, computed once and read by every pass."""
-    i = wp.tid()
+    i = first + wp.tid()
     start = offsets[i]
     xi = query[i]
     for c in range(counts[i]):
@@ -123,7 +124,7 @@ class NeighborList:
         self.counts = None
         self.scratch = None
         self.total = 0
-        self.largest = wp.zeros(1, dtype=int, device=device)
+        self.largest = wp.zeros(REDUCTION_SLOTS, dtype=int, device=device)  # one slot per particle range
         self.near = wp.zeros(1, dtype=wp.uint8, device=device)
         self.near_dims = wp.vec3i(0, 0, 0)
         self._periodic = any(float(p) > 0.0 for p in period)
@@ -173,10 +174,10 @@ class NeighborList:
             if self.scratch is None or self.scratch.shape[0] < n * self.stride:
                 self.scratch = wp.empty(n * self.stride, dtype=int, device=dev)
             self.largest.zero_()
-            wp.launch(query_neighbors, dim=n, inputs=[self.grid.id, query, points, self.lo, self.hi, self.period, self.h,
-                                                      self.exclude_self, self.stride, self.near, self.near_dims],
-                      outputs=[self.scratch, self.counts, self.largest], device=dev)
-            largest = int(self.largest.numpy()[0])
+            launch_particles(query_neighbors, n, [self.grid.id, query, points, self.lo, self.hi, self.period, self.h,
+                                                  self.exclude_self, self.stride, self.near, self.near_dims],
+                             [self.scratch, self.counts, self.largest], device=dev, per_range=("largest",))
+            largest = int(self.largest.numpy().max())
             if largest <= self.stride:
                 wp.utils.array_scan(self.counts[:n], self.offsets[1:], inclusive=True)
                 self.total = int(self.offsets[n : n + 1].numpy()[0])
@@ -185,8 +186,8 @@ class NeighborList:
             self.scratch = None
         if self.indices.shape[0] < self.total:
             self._allocate_pairs(int(self.total * 1.25) + 16)
-        wp.launch(compact_neighbors, dim=n, inputs=[query, points, self.scratch, self.counts, self.offsets, self.stride, self.kernel],
-                  outputs=[self.indices, self.pair_x, self.pair_grad, self.pair_w], device=dev)
+        launch_particles(compact_neighbors, n, [query, points, self.scratch, self.counts, self.offsets, self.stride, self.kernel],
+                         [self.indices, self.pair_x, self.pair_grad, self.pair_w], device=dev)
 
 
 @wp.kernel

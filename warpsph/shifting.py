@@ -1,4 +1,4 @@
-"""Particle shifting: nudge the particles towards a uniform arrangement once per step.
+"""Particle shifting: nudge the particles towards a uniform arrangement every step.
 
 SPH operators with the h = 4r cubic spline (about 12 neighbours in 2D) are accurate on a regular
 arrangement and degrade quickly on a disordered one: the uncorrected divergence that the pressure
@@ -13,16 +13,17 @@ al. (2013) (Lind et al. 2012 used a fixed multiple of h^2 per step) and the step
 with C_i = rho_i / rho0 (grad C_i is zero on a uniform lattice and points to where particles crowd;
 moving down it is what the density solve wants too), the dimensionless strength A (the scene's
 `fluid.shifting`, 0..6), the step's largest fluid speed |v|_max and the step dt, clamped to
-|dx_i| <= 0.1 (2r). The shift is an explicit diffusion of C, stable per pass for a factor
-A |v|_max dt / h <= 0.06, so a step that asks for more shifts in several passes (at most 8, each at the
-pair data and density of the positions the previous pass left; beyond 8 x 0.06 the step's shift is capped). Linearised about the h = 4r lattice, a shift step s = A h |v|_max dt [m^2]
-multiplies a position perturbation's Fourier mode by 1 - s lambda, with lambda_max h^2 = 16.0 (2D) and
-17.0 (3D) (alternate lattice planes moving against each other along their normal), so s / h^2 <= 0.06 relaxes every 2D mode without overshoot
-(s lambda_max = 0.96; in 3D 1.02, a 2 % overshoot of the stiffest mode) and 0.125 (2D) / 0.117 (3D)
-is the stability limit. Measured in the lid-driven cavity (one pass per step): 0.06 and 0.09 per step ran for 20..30 s
+|dx_i| <= 0.1 (2r) per step (0.1 (2r) / passes per pass). The shift is an explicit diffusion of C,
+stable per pass for a factor A |v|_max dt / h <= 0.06, so a step that asks for more shifts in several
+passes (at most 8, each at the pair data and density of the positions the previous pass left;
+beyond 8 x 0.06 the step's shift is capped). Linearised about the h = 4r lattice, a shift pass s = A h |v|_max dt [m^2] multiplies
+a position perturbation's Fourier mode by 1 - s lambda, with lambda_max h^2 = 16.0 (2D) and 17.0 (3D)
+(alternate lattice planes moving against each other along their normal), so s / h^2 <= 0.06 relaxes
+every 2D mode without overshoot (s lambda_max = 0.96; in 3D 1.02, a 2 % overshoot of the stiffest
+mode) and 0.125 (2D) / 0.117 (3D) is the stability limit. Measured in the lid-driven cavity (one pass per step): 0.06 and 0.09 per step ran for 20..30 s
 at Re = 100; at Re = 1000 (dt = 0.005 s) 0.19 blew up within 0.4 s and 0.1 within 1.3 s, while 0.06
 ran (tests/test_shifting.py runs it). A later pass keeps the step's pairs and recomputes x_ij, W_ij and
-gradW_ij from the moved positions: a pass moves a particle by at most 0.05 h, so a pair it brings within
+gradW_ij from the moved positions: a step moves a particle by at most 0.05 h, so a pair it brings within
 h ends beyond 0.9 h, where W <= 0.002 W(0), and is left out until the next step's neighbour search. Scaling with |v|_max dt makes the
 shift per unit time independent of the step size: a step-count form (dx = -s h^2 grad C) shifted 4 x more per second at 100 x 100 than at
 50 x 50 in the viscosity-limited cavity and doubled the velocity noise the pressure solve makes of
@@ -58,6 +59,7 @@ import math
 import warp as wp
 
 from .forces.viscosity import WallVelocities
+from .parallel import launch_particles
 from .sph import SPHContext, corrected_velocity_gradient
 
 wp.set_module_options({"enable_backward": False})
@@ -67,12 +69,12 @@ MAX_PASSES = 8  # passes per step at most; beyond MAX_PASSES x MAX_STEP_FACTOR t
 
 
 @wp.kernel
-def shift_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float), wall_velocity: wp.array(dtype=wp.vec3),
+def shift_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float), wall_velocity: wp.array(dtype=wp.vec3),
                  strength: float, max_shift: float, surface_threshold: float, compression_threshold: float, shift: wp.array(dtype=wp.vec3),
                  shifted_velocity: wp.array(dtype=wp.vec3)):
     """shift[i] = dx_i = -strength grad C_i [m] (strength = A h |v|_max dt [m^2], module docstring) and
     shifted_velocity[i] = v_i + G_i dx_i [m/s]."""
-    i = wp.tid()
+    i = first + wp.tid()
     grad_rho = wp.vec3(0.0)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
         grad_rho += ctx.mass * ctx.fluid_grad[n]
@@ -107,7 +109,6 @@ class ParticleShifting:
         self.compression_threshold = float(compression_threshold)
         self._shift = self._velocity = None
         self._walls = WallVelocities()
-        self.last_passes = 0  # passes of the last `apply`
 
     def apply(self, solver, state, dt: float, max_speed: float) -> None:
         """Shift for a step of dt [s] whose largest fluid speed is max_speed [m/s]."""
@@ -115,7 +116,7 @@ class ParticleShifting:
         if self._shift is None or self._shift.shape[0] != m.fluid_count:
             self._shift = wp.zeros(m.fluid_count, dtype=wp.vec3, device=m.device)
             self._velocity = wp.zeros(m.fluid_count, dtype=wp.vec3, device=m.device)
-        passes, factor = self.passes(h := m.support_radius, max_speed, dt)
+        passes, factor = self.passes(m.support_radius, max_speed, dt)
         if factor <= 0.0:
             return
         for k in range(passes):
@@ -123,13 +124,12 @@ class ParticleShifting:
                 solver.refresh_pairs(state)  # pair data and density at the shifted positions
             # 2 v_wall - v~_b on no-slip walls, v~_b on free-slip ones, from this step's corrected velocity
             walls = self._walls.compute(solver, state, free_slip_mirror=True)
-            wp.launch(shift_kernel, dim=m.fluid_count,
-                      inputs=[solver.ctx, state.velocity, state.density, walls, float(factor), 0.1 * m.spacing, self.surface_threshold,
+            launch_particles(shift_kernel, m.fluid_count,
+                             [solver.ctx, state.velocity, state.density, walls, float(factor), 0.1 * m.spacing / passes, self.surface_threshold,
                               self.compression_threshold],
-                      outputs=[self._shift, self._velocity], device=m.device)
+                             [self._shift, self._velocity], device=m.device)
             wp.launch(apply_shift_kernel, dim=m.fluid_count, inputs=[self._shift, self._velocity],
                       outputs=[state.position, state.velocity], device=m.device)
-        self.last_passes = passes
 
     def passes(self, h: float, max_speed: float, dt: float) -> tuple[int, float]:
         """(passes, factor per pass [m^2]) for a step of dt [s]: the step's shift A h |v|_max dt split

@@ -29,17 +29,18 @@ from __future__ import annotations
 
 import warp as wp
 
+from ..parallel import launch_particles
 from ..sph import SPHContext, corrected_velocity_gradient
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
 
 @wp.kernel
-def viscosity_xsph_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
+def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           wall_velocity: wp.array(dtype=wp.vec3), nu: float, xsph_rate: float, accel: wp.array(dtype=wp.vec3)):
     """a_i += 2 (d + 2) nu sum_j V_j (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij   (walls at their velocity)
     a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                                           (XSPH as a rate)."""
-    i = wp.tid()
+    i = first + wp.tid()
     vi = v[i]
     eps = 0.01 * ctx.kp.h * ctx.kp.h
     visc = 2.0 * float(ctx.dimension + 2) * nu
@@ -63,10 +64,10 @@ def viscosity_xsph_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
 
 
 @wp.kernel
-def velocity_gradient_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
+def velocity_gradient_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                              wall_velocity: wp.array(dtype=wp.vec3), grad_v: wp.array(dtype=wp.mat33)):
     """grad_v[i] = the corrected velocity gradient G_i [1/s] (`sph.corrected_velocity_gradient`)."""
-    i = wp.tid()
+    i = first + wp.tid()
     grad_v[i] = corrected_velocity_gradient(ctx, i, v, density, wall_velocity)
 
 
@@ -78,13 +79,13 @@ def laplacian_weight(xij: wp.vec3, grad: wp.vec3, volume: float, eps: float) -> 
 
 
 @wp.kernel
-def consistent_viscosity_xsph_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
+def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                                      wall_velocity: wp.array(dtype=wp.vec3), grad_v: wp.array(dtype=wp.mat33), nu: float,
                                      xsph_rate: float, accel: wp.array(dtype=wp.vec3)):
     """a_i += nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji)   (`laplacian_weight`;
     walls at their viscous velocity)
     a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                                  (XSPH as a rate, fluid only)."""
-    i = wp.tid()
+    i = first + wp.tid()
     vi = v[i]
     gi = grad_v[i]
     eps = 0.01 * ctx.kp.h * ctx.kp.h
@@ -199,12 +200,12 @@ class ForceViscosity:
         if self.operator == "consistent" and self.nu > 0.0:
             if self._grad_v is None or self._grad_v.shape[0] != m.fluid_count:
                 self._grad_v = wp.zeros(m.fluid_count, dtype=wp.mat33, device=m.device)
-            wp.launch(velocity_gradient_kernel, dim=m.fluid_count, inputs=[solver.ctx, state.velocity, state.density, walls],
-                      outputs=[self._grad_v], device=m.device)
-            wp.launch(consistent_viscosity_xsph_kernel, dim=m.fluid_count,
-                      inputs=[solver.ctx, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph / dt],
-                      outputs=[accel], device=m.device)
+            launch_particles(velocity_gradient_kernel, m.fluid_count, [solver.ctx, state.velocity, state.density, walls],
+                             [self._grad_v], device=m.device)
+            launch_particles(consistent_viscosity_xsph_kernel, m.fluid_count,
+                             [solver.ctx, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph / dt],
+                             [accel], device=m.device)
             return
-        wp.launch(viscosity_xsph_kernel, dim=solver.model.fluid_count,
-                  inputs=[solver.ctx, state.position, state.velocity, state.density, walls, self.nu, self.xsph / dt],
-                  outputs=[accel], device=solver.model.device)
+        launch_particles(viscosity_xsph_kernel, m.fluid_count,
+                         [solver.ctx, state.position, state.velocity, state.density, walls, self.nu, self.xsph / dt],
+                         [accel], device=m.device)

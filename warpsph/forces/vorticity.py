@@ -18,6 +18,7 @@ import numpy as np
 import warp as wp
 
 from ..params import Param
+from ..parallel import launch_particles
 from ..sph import SPHContext, curl_velocity
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -35,10 +36,10 @@ class VorticityNone:
 
 
 @wp.kernel
-def confinement_curl_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
+def confinement_curl_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                             omega: wp.array(dtype=wp.vec3), omega_norm: wp.array(dtype=float)):
     """omega_i = <curl v>_i [1/s] (walls at their velocity) and |omega_i|."""
-    i = wp.tid()
+    i = first + wp.tid()
     w = curl_velocity(ctx, i, x, v, density)
     omega[i] = w
     omega_norm[i] = wp.length(w)
@@ -56,12 +57,12 @@ def vorticity_location(ctx: SPHContext, i: int, omega_norm: wp.array(dtype=float
 
 
 @wp.kernel
-def confinement_force_kernel(ctx: SPHContext, density: wp.array(dtype=float), omega: wp.array(dtype=wp.vec3),
+def confinement_force_kernel(first: int, ctx: SPHContext, density: wp.array(dtype=float), omega: wp.array(dtype=wp.vec3),
                              omega_norm: wp.array(dtype=float), epsilon: float, threshold: float, relative_threshold: float,
                              accel: wp.array(dtype=wp.vec3)):
     """N_i = eta_i / |eta_i| (0 where |eta_i| <= threshold + relative_threshold |omega_i| / h);
     a_i += epsilon (N_i x omega_i)."""
-    i = wp.tid()
+    i = first + wp.tid()
     eta = vorticity_location(ctx, i, omega_norm, density)
     length = wp.length(eta)
     limit = threshold + relative_threshold * omega_norm[i] / ctx.kp.h
@@ -103,12 +104,12 @@ class ForceVorticityConfinement:
         """(a) omega = <curl v>; (b) eta = <grad |omega|>, N = eta/|eta|; (c) accel += epsilon (N x omega)."""
         m = solver.model
         n, dev, ctx = m.fluid_count, m.device, solver.ctx
-        wp.launch(confinement_curl_kernel, dim=n, inputs=[ctx, state.position, state.velocity, state.density],
-                  outputs=[self.vorticity, self._norm], device=dev)
+        launch_particles(confinement_curl_kernel, n, [ctx, state.position, state.velocity, state.density],
+                         [self.vorticity, self._norm], device=dev)
         if self.epsilon != 0.0:
-            wp.launch(confinement_force_kernel, dim=n,
-                      inputs=[ctx, state.density, self.vorticity, self._norm, self.epsilon, self.threshold, self.relative_threshold],
-                      outputs=[accel], device=dev)
+            launch_particles(confinement_force_kernel, n,
+                             [ctx, state.density, self.vorticity, self._norm, self.epsilon, self.threshold, self.relative_threshold],
+                             [accel], device=dev)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -140,7 +141,7 @@ def spin_terms(ctx: SPHContext, i: int, omega: wp.array(dtype=wp.vec3), density:
 
 
 @wp.kernel
-def micropolar_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
+def micropolar_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                       omega: wp.array(dtype=wp.vec3), nu_t: float, spin_rate: float, angular_xsph: float, dt: float,
                       update_spin: int, accel: wp.array(dtype=wp.vec3), curl_v: wp.array(dtype=wp.vec3),
                       omega_next: wp.array(dtype=wp.vec3)):
@@ -149,7 +150,7 @@ def micropolar_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(d
     curl_v_i = <curl v>_i (difference form, walls at their velocity);
     omega_next_i = (omega_i + c S_i + dt beta <curl v>_i) / (1 + 2 dt beta), beta = nu_t / Theta = spin_rate,
     S_i = the XSPH sum of `spin_terms` (update_spin = 0: omega_next_i = omega_i, infinite microinertia)."""
-    i = wp.tid()
+    i = first + wp.tid()
     curl_w, smooth = spin_terms(ctx, i, omega, density)
     accel[i] = accel[i] + nu_t * curl_w
     cv = curl_velocity(ctx, i, x, v, density)
@@ -216,10 +217,10 @@ class ForceMicropolar:
         m = solver.model
         n, dev = m.fluid_count, m.device
         update = self.inverse_microinertia > 0.0
-        wp.launch(micropolar_kernel, dim=n,
-                  inputs=[solver.ctx, state.position, state.velocity, state.density, state.angular_velocity, self.nu_t,
+        launch_particles(micropolar_kernel, n,
+                         [solver.ctx, state.position, state.velocity, state.density, state.angular_velocity, self.nu_t,
                           self.nu_t * self.inverse_microinertia, self.angular_xsph, float(dt), int(update)],
-                  outputs=[accel, self.vorticity, self._omega_next], device=dev)
+                         [accel, self.vorticity, self._omega_next], device=dev)
         if update:
             wp.copy(state.angular_velocity, self._omega_next)
 

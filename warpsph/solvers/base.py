@@ -9,6 +9,7 @@ import warp as wp
 
 from ..errors import SimulationError
 from ..neighbors import NeighborList
+from ..parallel import launch_particles
 from ..sph import SPHContext
 from .common import add_scaled_kernel, advect_kernel, density_kernel, fill_gravity_kernel, refresh_pairs_density_kernel, step_stats_kernel
 
@@ -87,11 +88,11 @@ class SolverBase:
         """After a small move of the fluid (a particle-shifting pass): this step's pairs' x_ij, gradW_ij,
         W_ij and the density at the current positions, keeping the pairs: valid for moves small against h
         (a pair that comes within h is missed until the next neighbour search; its W is ~0)."""
-        wp.launch(refresh_pairs_density_kernel, dim=self.model.fluid_count, inputs=[self.ctx, state.position],
-                  outputs=[state.density], device=self.model.device)
+        launch_particles(refresh_pairs_density_kernel, self.model.fluid_count, [self.ctx, state.position], [state.density],
+                         device=self.model.device)
 
     def compute_density(self, state) -> None:
-        wp.launch(density_kernel, dim=self.model.fluid_count, inputs=[self.ctx, state.position], outputs=[state.density], device=self.model.device)
+        launch_particles(density_kernel, self.model.fluid_count, [self.ctx, state.position], [state.density], device=self.model.device)
 
     def non_pressure_accelerations(self, state, dt: float) -> wp.array:
         """accel <- gravity + every force plug-in's contribution [m/s^2]; returns the shared array."""

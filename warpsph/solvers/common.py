@@ -9,9 +9,9 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: ha
 
 
 @wp.kernel
-def density_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
+def density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
     """rho_i = sum_j m_j W_ij (self included) + sum_b rho0 V_b W_ib."""
-    i = wp.tid()
+    i = first + wp.tid()
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
         rho += ctx.mass * ctx.fluid_w[n]
@@ -22,10 +22,10 @@ def density_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.arra
 
 
 @wp.kernel
-def refresh_pairs_density_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
+def refresh_pairs_density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
     """After a small move of the fluid, keeping this step's pairs: x_ij, gradW_ij, W_ij of every listed
     fluid and boundary pair at the current positions, and rho_i (as `density_kernel`) from them."""
-    i = wp.tid()
+    i = first + wp.tid()
     xi = x[i]
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):

@@ -11,6 +11,7 @@ import math
 
 import warp as wp
 
+from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles
 from ..params import Param
 from ..sph import SPHContext, cubic_w, density_rate
 from .base import SolverBase, StepInfo
@@ -34,12 +35,12 @@ PARAMETERS = (
 
 
 @wp.kernel
-def dfsph_density_factor_kernel(ctx: SPHContext, accumulate_excess: int, density: wp.array(dtype=float), factor: wp.array(dtype=float),
+def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: int, density: wp.array(dtype=float), factor: wp.array(dtype=float),
                                 neighbor_count: wp.array(dtype=int), excess_sum: wp.array(dtype=float)):
     """Density rho_i (as `density_kernel`), the DFSPH factor_i (module docstring) [kg^-2 m^8] and the
     number of fluid + boundary neighbours, in one pass over the pairs; with accumulate_excess,
     excess_sum += rho_i - rho0 [kg/m^3] (the small excess, not rho_i, keeps float32 sums accurate)."""
-    i = wp.tid()
+    i = first + wp.tid()
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     sum_grad = wp.vec3(0.0)
     sum_sq = float(0.0)
@@ -64,7 +65,7 @@ def dfsph_density_factor_kernel(ctx: SPHContext, accumulate_excess: int, density
 
 
 @wp.kernel
-def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
+def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt: float, divergence: int,
                           min_neighbors: int, warm_scale: float, tension: int, relaxation: float,
                           mean_reference: int, count: int, excess_sum: wp.array(dtype=float),
@@ -86,7 +87,7 @@ def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
     warm_scale > 0 (warm start): compressed particles restart from warm_scale x the previous stiffness
     instead (as SPlisHSPlasH does), others from 0.
     """
-    i = wp.tid()
+    i = first + wp.tid()
     if warm_scale > 0.0 and tension != 0:  # the warm start re-applies the stiffness whatever the residual's sign
         kappa_step[i] = warm_scale * kappa[i]
         kappa[i] = 0.0
@@ -101,7 +102,10 @@ def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
     else:
         reference = ctx.rest_density
         if mean_reference != 0:
-            reference = ctx.rest_density + excess_sum[0] / float(count)
+            excess = float(0.0)
+            for s in range(excess_sum.shape[0]):  # one slot per particle range
+                excess += excess_sum[s]
+            reference = ctx.rest_density + excess / float(count)
         err = density[i] + dt * rate - reference
     if tension == 0:
         err = wp.max(err, 0.0)
@@ -117,11 +121,11 @@ def dfsph_residual_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arr
 
 
 @wp.kernel
-def dfsph_correct_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), kappa_step: wp.array(dtype=float), dt: float,
+def dfsph_correct_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), kappa_step: wp.array(dtype=float), dt: float,
                          v: wp.array(dtype=wp.vec3), kappa: wp.array(dtype=float)):
     """v_i -= dt (sum_j m_j (kappa_i + kappa_j) gradW_ij + sum_b psi_b kappa_i gradW_ib); kappa_i += the
     applied increment (so the warm start of the next step re-applies exactly what was applied)."""
-    i = wp.tid()
+    i = first + wp.tid()
     ki = kappa_step[i]
     dv = wp.vec3(0.0)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
@@ -156,8 +160,8 @@ class SolverDFSPH(SolverBase):
         self.factor = wp.zeros(n, dtype=float, device=dev)
         self.neighbor_count = wp.zeros(n, dtype=int, device=dev)
         self.kappa_step = wp.zeros(n, dtype=float, device=dev)
-        self.error_sum = wp.zeros(1, dtype=float, device=dev)
-        self.excess_sum = wp.zeros(1, dtype=float, device=dev)
+        self.error_sum = wp.zeros(REDUCTION_SLOTS, dtype=float, device=dev)  # one slot per particle range (parallel.py)
+        self.excess_sum = wp.zeros(REDUCTION_SLOTS, dtype=float, device=dev)
         self.mean_reference = bool(self.options["tension"]) and model.boundary_count == 0 and all(p > 0.0 for p in model.period[: model.dimension])
         self.min_neighbors = 20 if model.dimension == 3 else 7
         self._last_dt = {"density": None, "divergence": None}
@@ -165,14 +169,14 @@ class SolverDFSPH(SolverBase):
     def _launches(self, state, kappa, dt: float, divergence: bool, warm_scale: float):
         """The solve's residual and correction launches, recorded once and replayed every iteration."""
         m = self.model
-        residual = wp.launch(dfsph_residual_kernel, dim=m.fluid_count,
-                             inputs=[self.ctx, state.position, state.velocity, state.density, self.factor, self.neighbor_count,
-                                     float(dt), int(divergence), self.min_neighbors, float(warm_scale),
-                                     int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
-                                     m.fluid_count, self.excess_sum],
-                             outputs=[self.kappa_step, kappa, self.error_sum], device=m.device, record_cmd=True)
-        correct = wp.launch(dfsph_correct_kernel, dim=m.fluid_count, inputs=[self.ctx, state.position, self.kappa_step, float(dt)],
-                            outputs=[state.velocity, kappa], device=m.device, record_cmd=True)
+        residual = ParticleLaunch(dfsph_residual_kernel, m.fluid_count,
+                                  [self.ctx, state.position, state.velocity, state.density, self.factor, self.neighbor_count,
+                                   float(dt), int(divergence), self.min_neighbors, float(warm_scale),
+                                   int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
+                                   m.fluid_count, self.excess_sum],
+                                  [self.kappa_step, kappa, self.error_sum], device=m.device, per_range=("error_sum",))
+        correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [self.ctx, state.position, self.kappa_step, float(dt)],
+                                 [state.velocity, kappa], device=m.device)
         return residual, correct
 
     def _solve(self, state, kappa: wp.array, dt: float, *, divergence: bool, tolerance: float, warm: float,
@@ -189,7 +193,7 @@ class SolverDFSPH(SolverBase):
             residual, correct = self._launches(state, kappa, dt, divergence, scale)
             residual.launch()
             correct.launch()
-            residual.set_param_by_name("warm_scale", 0.0)
+            residual.set_param("warm_scale", 0.0)
         else:
             kappa.zero_()
             residual, correct = self._launches(state, kappa, dt, divergence, 0.0)
@@ -197,7 +201,7 @@ class SolverDFSPH(SolverBase):
         while True:
             self.error_sum.zero_()
             residual.launch()
-            err = float(self.error_sum.numpy()[0]) / max(self.model.fluid_count, 1)
+            err = float(self.error_sum.numpy().sum()) / max(self.model.fluid_count, 1)
             if (err <= tolerance and it >= min_iterations) or it >= opt["max_iterations"]:
                 return it, err
             correct.launch()
@@ -210,8 +214,8 @@ class SolverDFSPH(SolverBase):
             self.update_neighbors(state)
         with t.phase("pressure"):
             self.excess_sum.zero_()
-            wp.launch(dfsph_density_factor_kernel, dim=n, inputs=[self.ctx, int(self.mean_reference)],
-                      outputs=[state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev)
+            launch_particles(dfsph_density_factor_kernel, n, [self.ctx, int(self.mean_reference)],
+                             [state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
             div_it = 0
             if opt["divergence_solve"]:
                 div_it, _ = self._solve(state, state.kappa_divergence, self.dt, divergence=True, tolerance=opt["max_divergence_error"], warm=0.5,

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import warp as wp
 
+from ..parallel import launch_particles
 from ..params import Param
 from ..sph import SPHContext
 from .base import SolverBase, StepInfo
@@ -31,10 +32,10 @@ def tait_pressure_kernel(density: wp.array(dtype=float), rest_density: float, st
 
 
 @wp.kernel
-def pressure_accel_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float), pressure: wp.array(dtype=float),
+def pressure_accel_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float), pressure: wp.array(dtype=float),
                           accel: wp.array(dtype=wp.vec3)):
     """a_i -= sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) gradW_ij + sum_b psi_b (p_i/rho_i^2) gradW_ib (mirrored pressure)."""
-    i = wp.tid()
+    i = first + wp.tid()
     pi = pressure[i] / (density[i] * density[i])
     a = wp.vec3(0.0)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
@@ -77,7 +78,7 @@ class SolverWCSPH(SolverBase):
                                                            int(opt["clamp_negative_pressure"])], outputs=[state.pressure], device=dev)
         dt, accel = self.forces_phase(state, dt_limit, signal_speed=self.speed_of_sound)
         with t.phase("pressure"):
-            wp.launch(pressure_accel_kernel, dim=n, inputs=[self.ctx, state.position, state.density, state.pressure], outputs=[accel], device=dev)
+            launch_particles(pressure_accel_kernel, n, [self.ctx, state.position, state.density, state.pressure], [accel], device=dev)
         with t.phase("integrate"):
             self.add_scaled(state.velocity, accel, dt)
             self.advect(state, dt)
