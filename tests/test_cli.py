@@ -116,6 +116,16 @@ def test_missing_file(tmp_path, monkeypatch, capsys):
     check_one_line_error(capsys, status, ["nothere.toml", "not found"], [], tmp_path)
 
 
+def test_bad_thread_count(tmp_path, monkeypatch, capsys):
+    """A malformed WARPSPH_CPU_THREADS -> status 2, one line naming the variable, no output file."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("WARPSPH_CPU_THREADS", "many")
+    path = write(tmp_path, "good.toml", GOOD)
+    before = sorted(os.listdir(tmp_path))
+    status = cli(["run", str(path), "-q", "--output", str(tmp_path / "out.usda")])
+    check_one_line_error(capsys, status, ["WARPSPH_CPU_THREADS", "many"], before, tmp_path)
+
+
 @pytest.mark.parametrize("name", sorted(BAD_ARGS))
 def test_bad_arguments(name, tmp_path, monkeypatch, capsys):
     """Bad --set / --device / --fps / --end-time / --output -> status 2, one line naming the flag or key."""

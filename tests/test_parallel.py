@@ -19,9 +19,10 @@ def test_ranges_cover_the_particles_once(monkeypatch):
     assert particle_ranges(parallel.MIN_PARALLEL_PARTICLES - 1, "cpu") == [(0, parallel.MIN_PARALLEL_PARTICLES - 1)]
     monkeypatch.setenv("WARPSPH_CPU_THREADS", "1")
     assert particle_ranges(10_000, "cpu") == [(0, 10_000)]
-    monkeypatch.setenv("WARPSPH_CPU_THREADS", "two")
-    with pytest.raises(ValueError, match="WARPSPH_CPU_THREADS"):
-        particle_ranges(10_000, "cpu")
+    for bad in ("two", "0"):
+        monkeypatch.setenv("WARPSPH_CPU_THREADS", bad)
+        with pytest.raises(warpsph.errors.WarpsphError, match="WARPSPH_CPU_THREADS"):
+            particle_ranges(10_000, "cpu")
 
 
 def run(threads, monkeypatch, steps=4):

@@ -10,7 +10,9 @@ there the launch is one range.
 
 Measured on the 2-core CPU: a neighbour-loop kernel over 64,000 particles ran 1.79 x faster on two
 threads, over 8,000 particles 1.19 x (waking the second thread costs a fixed fraction of a
-millisecond), so fewer than `MIN_PARALLEL_PARTICLES` particles run in one range.
+millisecond); the whole 3D dam break step was 1.3 x faster at 64,000 fluid particles and not faster
+at 8,000 (76.6 against 75.4 ms per step), so fewer than `MIN_PARALLEL_PARTICLES` particles run in
+one range.
 """
 from __future__ import annotations
 
@@ -19,7 +21,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
-MIN_PARALLEL_PARTICLES = 4096  # below this a launch runs as one range (the hand-off costs more than it saves)
+from .errors import WarpsphError
+
+MIN_PARALLEL_PARTICLES = 16384  # below this a launch runs as one range (the hand-off costs more than it saves)
 REDUCTION_SLOTS = 16  # slots of a per-range reduction array (at most this many ranges)
 
 
@@ -28,9 +32,12 @@ def cpu_threads() -> int:
     value = os.environ.get("WARPSPH_CPU_THREADS")
     if value:
         try:
-            return max(1, min(REDUCTION_SLOTS, int(value)))
+            threads = int(value)
         except ValueError:
-            raise ValueError(f"WARPSPH_CPU_THREADS: expected a whole number of threads, got {value!r}") from None
+            threads = 0
+        if threads < 1:
+            raise WarpsphError(f"WARPSPH_CPU_THREADS: expected a whole number of threads >= 1, got {value!r}")
+        return min(REDUCTION_SLOTS, threads)
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux

@@ -20,6 +20,7 @@ from .forces.viscosity import ForceViscosity
 from .shifting import ParticleShifting
 from .model import ModelBuilder
 from .neighbors import cell_order
+from .parallel import cpu_threads
 from .solvers import SOLVERS
 from .sph import curl_velocity_kernel
 from .timers import PhaseTimers
@@ -75,6 +76,7 @@ class Simulation:
             self.device = str(wp.get_device(device))
         except Exception as e:  # warp raises plain RuntimeError/ValueError for unknown devices
             raise WarpsphError(f"--device: cannot use device '{device}': {e}") from None
+        cpu_threads()  # a malformed WARPSPH_CPU_THREADS fails here, before any work
         self.scene = scene
         self.config = scene.simulation
         self.timers = PhaseTimers(self.device, synchronize=profile)
