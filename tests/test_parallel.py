@@ -13,16 +13,16 @@ from warpsph.parallel import ParticleLaunch, particle_ranges
 
 def test_ranges_cover_the_particles_once(monkeypatch):
     monkeypatch.setenv("WARPSPH_CPU_THREADS", "3")
-    ranges = particle_ranges(10_000, "cpu")
+    ranges = particle_ranges(100_000, "cpu")
     assert len(ranges) == 3 and ranges[0][0] == 0
-    assert all(a + n == b for (a, n), (b, _) in zip(ranges, ranges[1:])) and sum(n for _, n in ranges) == 10_000
+    assert all(a + n == b for (a, n), (b, _) in zip(ranges, ranges[1:])) and sum(n for _, n in ranges) == 100_000
     assert particle_ranges(parallel.MIN_PARALLEL_PARTICLES - 1, "cpu") == [(0, parallel.MIN_PARALLEL_PARTICLES - 1)]
     monkeypatch.setenv("WARPSPH_CPU_THREADS", "1")
-    assert particle_ranges(10_000, "cpu") == [(0, 10_000)]
+    assert particle_ranges(100_000, "cpu") == [(0, 100_000)]
     for bad in ("two", "0"):
         monkeypatch.setenv("WARPSPH_CPU_THREADS", bad)
         with pytest.raises(warpsph.errors.WarpsphError, match="WARPSPH_CPU_THREADS"):
-            particle_ranges(10_000, "cpu")
+            particle_ranges(100_000, "cpu")
 
 
 def run(threads, monkeypatch, steps=4):
