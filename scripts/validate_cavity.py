@@ -71,7 +71,8 @@ def main() -> int:
     samples, shepard, psis = [], [], []
     lid = max(float(np.linalg.norm(w.velocity)) for w in scene.walls)  # the lid's speed U [m/s]
     analysis = 0.0
-    times = start + SAMPLE_EVERY * np.arange(1, int(round(a.average / SAMPLE_EVERY)) + 1) if a.average > 0 else [a.end_time]
+    count = max(1, int(round((a.end_time - start) / SAMPLE_EVERY)))
+    times = np.linspace(start, a.end_time, count + 1)[1:] if a.end_time > start else [a.end_time]  # ends at end_time
     for k, t in enumerate(times):
         steps += sim.run(end_time=float(t)).steps
         t1 = time.perf_counter()

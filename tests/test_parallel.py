@@ -25,29 +25,52 @@ def test_ranges_cover_the_particles_once(monkeypatch):
             particle_ranges(100_000, "cpu")
 
 
-def run(threads, monkeypatch, steps=4):
+CASES = {
+    # 3D dam break (1,000 fluid particles), DFSPH, the micropolar model
+    "micropolar": ("dam_break", ["simulation.particle_radius=0.05", 'fluid.vorticity="micropolar"']),
+    # the same with vorticity confinement and WCSPH
+    "confinement-wcsph": ("dam_break", ["simulation.particle_radius=0.05", 'fluid.vorticity="confinement"', 'solver.name="wcsph"']),
+    # the 2D cavity at 25 x 25: DFSPH with tension, the consistent viscosity, shifting (2..5 passes
+    # per step from the 5th step on: measured)
+    "cavity": ("lid_driven_cavity_2d", ["simulation.particle_radius=0.02", "simulation.dt_max=0.005", "fluid.shifting=6"]),
+}
+
+
+def run(case, threads, monkeypatch, steps=12):
     monkeypatch.setenv("WARPSPH_CPU_THREADS", str(threads))
-    monkeypatch.setattr(parallel, "MIN_PARALLEL_PARTICLES", 1)  # split even this small scene
-    scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["dam_break"], overrides=["simulation.particle_radius=0.05",
-                                                                                     'fluid.vorticity="micropolar"'])
+    monkeypatch.setattr(parallel, "MIN_PARALLEL_PARTICLES", 1)  # split even these small scenes
+    name, overrides = CASES[case]
+    path = warpsph.cli.shipped_scenes()[name]
+    if 'solver.name="wcsph"' in overrides:  # the scene's [solver] table holds DFSPH options
+        import tomllib
+
+        from warpsph.scene import apply_overrides, parse_scene
+
+        data = tomllib.loads(path.read_text())
+        data["solver"] = {"name": "wcsph"}
+        scene = parse_scene(apply_overrides(data, [o for o in overrides if not o.startswith("solver.")], path), path)
+    else:
+        scene = warpsph.load_scene(path, overrides=overrides)
     sim = warpsph.Simulation(scene)
     infos = [sim.step() for _ in range(steps)]
     return sim, infos
 
 
-def test_two_threads_give_the_one_thread_run(monkeypatch):
-    """3D dam break (1,000 fluid particles split in halves), DFSPH and the micropolar model, 4 steps:
-    neighbour lists, densities, solves and forces run as two ranges; the state must equal the
-    one-range run's, and each solve's error (a per-range sum) the one-range error to 1e-5."""
-    one, infos_one = run(1, monkeypatch)
-    two, infos_two = run(2, monkeypatch)
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_two_threads_give_the_one_thread_run(case, monkeypatch):
+    """12 steps with every split kernel (neighbour lists, densities, solves, viscosity, vorticity,
+    shifting passes) run as two ranges: the state must equal the one-range run's bit for bit, and each
+    solve's error (a per-range sum) the one-range error to 1e-5."""
+    one, infos_one = run(case, 1, monkeypatch)
+    two, infos_two = run(case, 2, monkeypatch)
     assert len(particle_ranges(one.model.fluid_count, "cpu")) == 2
     for a, b in zip(infos_one, infos_two):
         assert (a.pressure_iterations, a.divergence_iterations) == (b.pressure_iterations, b.divergence_iterations)
         assert a.density_error == pytest.approx(b.density_error, rel=1e-5, abs=1e-9)
     f1, f2 = one.fluid_numpy(), two.fluid_numpy()
-    for key in ("position", "velocity", "density", "angular_velocity"):
-        np.testing.assert_allclose(f2[key], f1[key], rtol=0, atol=1e-6 * max(1.0, np.abs(f1[key]).max()), err_msg=key)
+    for key in ("position", "velocity", "density", "pressure", "angular_velocity"):
+        if key in f1:
+            np.testing.assert_array_equal(f2[key], f1[key], err_msg=key)
 
 
 def test_a_range_kernel_must_take_first():

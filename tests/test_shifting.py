@@ -30,9 +30,10 @@ def box(periodic: bool, dimension: int = 2):
 
 
 def shift(sim, strength: float, times: int = 1, **options):
-    """Apply the shifting pass `times` times with fresh neighbour lists and densities each time, each
-    pass with A h |v|_max dt = strength h^2 (|v|_max dt = h: the largest shift factor a CFL-limited
-    step could reach is cfl 2r = 0.2 h, so one pass here is 5 such steps)."""
+    """Apply the shifting step `times` times with fresh neighbour lists and densities each time, each
+    step with A h |v|_max dt = strength h^2 (|v|_max dt = h: the largest shift factor a CFL-limited
+    step could reach is cfl 2r = 0.2 h, so one step here is 5 such steps), split into passes of at
+    most MAX_STEP_FACTOR h^2."""
     shifting = ParticleShifting(strength, **options)
     h = sim.model.support_radius
     for _ in range(times):
@@ -190,20 +191,29 @@ def test_next_to_walls_a_couette_flow_is_carried_to_the_extrapolation_error():
     assert relative.mean() < 0.05 and relative.max() < 0.25, (relative.mean(), relative.max())
 
 
-def test_the_per_step_cap_keeps_a_strong_shift_stable():
+def test_the_per_step_cap_keeps_a_strong_shift_stable(monkeypatch):
     """The factor A |v|_max dt / h is capped at 0.06 per pass (MAX_STEP_FACTOR), at most 8 passes per
-    step. The Re = 1000 cavity at 25 x 25 (dt = 0.005 s) with A = 6, a factor of 0.75 per step, shifts
-    in 8 passes of 0.06 and runs 1 s with the density error below 10 % (measured: in one uncapped pass
-    the same run blew up at 0.6 s; at 50 x 50 one pass of 0.19 per step, A = 1.5, blew up within 0.4 s
-    and a cap of 0.1 within 1.3 s)."""
-    from warpsph.shifting import MAX_STEP_FACTOR
+    step (MAX_PASSES), beyond which the step's shift is capped. The Re = 1000 cavity at 25 x 25 with
+    A = 6 at dt = 8 ms asks for 10 |v|_max / U passes' worth per step: once the flow is going it runs
+    8 passes of 0.06, capped, and it runs 1 s with the density error below 10 % (measured: in one
+    uncapped pass of 0.75 per step at dt = 5 ms the same run blew up at 0.6 s; at 50 x 50 one pass of
+    0.19 per step, A = 1.5, blew up within 0.4 s and a cap of 0.1 within 1.3 s)."""
+    from warpsph.shifting import MAX_PASSES, MAX_STEP_FACTOR
 
-    assert MAX_STEP_FACTOR == 0.06
+    assert MAX_STEP_FACTOR == 0.06 and MAX_PASSES == 8
     scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"],
                                overrides=["simulation.particle_radius=0.02", "simulation.end_time=1.0", "fluid.viscosity=0.001",
-                                          "fluid.shifting=6"])
-    summary = warpsph.Simulation(scene).run()
+                                          "fluid.shifting=6", "simulation.dt_max=0.008"])
+    sim = warpsph.Simulation(scene)
+    passes = []
+    split = sim.solver.shifting.passes
+    monkeypatch.setattr(sim.solver.shifting, "passes", lambda *a: passes.append(split(*a)) or passes[-1])
+    summary = sim.run()
     assert summary.max_density_error < 0.10
+    assert max(p for p, _ in passes) == MAX_PASSES
+    capped = [f for p, f in passes if p == MAX_PASSES]
+    h = sim.model.support_radius
+    assert capped and all(f <= MAX_STEP_FACTOR * h * h * (1 + 1e-9) for f in capped)
 
 
 def test_the_cap_is_the_step_that_relaxes_the_stiffest_lattice_mode_without_overshoot():

@@ -10,8 +10,8 @@ there the launch is one range.
 
 Measured on the 2-core CPU: a neighbour-loop kernel over 64,000 particles ran 1.79 x faster on two
 threads, over 8,000 particles 1.19 x (waking the second thread costs a fixed fraction of a
-millisecond); the whole 3D dam break step was 1.3 x faster at 64,000 fluid particles and not faster
-at 8,000 (76.6 against 75.4 ms per step), so fewer than `MIN_PARALLEL_PARTICLES` particles run in
+millisecond); the whole 3D dam break step was 1.45 x faster at 64,000 fluid particles (370.6 against
+537.0 ms per step, run back to back) and not faster at 8,000 (76.6 against 75.4 ms), so fewer than `MIN_PARALLEL_PARTICLES` particles run in
 one range.
 """
 from __future__ import annotations
@@ -52,9 +52,21 @@ _pool_size = 0
 def _executor(workers: int) -> ThreadPoolExecutor:
     global _pool, _pool_size
     if _pool is None or _pool_size < workers:
+        if _pool is not None:
+            _pool.shutdown(wait=False)
         _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpsph-cpu")
         _pool_size = workers
     return _pool
+
+
+def _forget_pool_after_fork() -> None:
+    """A forked child inherits the pool object but not its threads: start a fresh one there."""
+    global _pool, _pool_size
+    _pool, _pool_size = None, 0
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool_after_fork)
 
 
 def particle_ranges(n: int, device) -> list[tuple[int, int]]:
@@ -75,7 +87,7 @@ class ParticleLaunch:
             raise TypeError(f"{kernel.key}: a particle-range kernel takes `first: int` as its first parameter")
         params = list(inputs) + list(outputs)
         slots = {names.index(name) - 1 for name in per_range}
-        self.ranges = particle_ranges(int(n), device)
+        self.ranges = [(first, count) for first, count in particle_ranges(int(n), device) if count > 0]
         self.commands = []
         for k, (first, count) in enumerate(self.ranges):
             args = [p[k : k + 1] if j in slots else p for j, p in enumerate(params)]
@@ -87,8 +99,8 @@ class ParticleLaunch:
             command.set_param_by_name(name, value)
 
     def launch(self) -> None:
-        commands = [c for c, (_, count) in zip(self.commands, self.ranges) if count > 0]
-        if not commands:
+        commands = self.commands
+        if not commands:  # no particles
             return
         if len(commands) == 1:
             commands[0].launch()
@@ -101,5 +113,4 @@ class ParticleLaunch:
 
 def launch_particles(kernel, n: int, inputs, outputs=(), *, device, per_range=()) -> None:
     """Launch `kernel(first, *inputs, *outputs)` once over particles [0, n), split as `ParticleLaunch`."""
-    if n > 0:
-        ParticleLaunch(kernel, n, inputs, outputs, device=device, per_range=per_range).launch()
+    ParticleLaunch(kernel, n, inputs, outputs, device=device, per_range=per_range).launch()

@@ -25,7 +25,7 @@ def interpolate(points, positions, values, *, mass, density, h: float, dimension
     vol = np.broadcast_to(np.asarray(mass, dtype=np.float64), (len(x),)) / np.asarray(density, dtype=np.float64)
     k, j, r = pairs_within(points, x, h, dimension)
     w = vol[j] * cubic_w_numpy(r, h, dimension)
-    flat = f.reshape(len(x), -1)
+    flat = f.reshape(len(x), int(np.prod(f.shape[1:])))  # (n, components)
     weight = np.bincount(k, weights=w, minlength=len(points))
     total = np.stack([np.bincount(k, weights=w * flat[j, c], minlength=len(points)) for c in range(flat.shape[1])], axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -48,6 +48,9 @@ def pairs_within(points, positions, h: float, dimension: int):
     """All (point k, particle j, distance r) with |points_k - positions_j| < h, found through cells of
     size h (the 3^d cells around each point); points (k, 3), positions (n, 3) [m]."""
     d = dimension
+    if len(points) == 0 or len(positions) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0)
     lo = np.minimum(points[:, :d].min(axis=0), positions[:, :d].min(axis=0)) - h
     cell_j = np.floor((positions[:, :d] - lo) / h).astype(np.int64)
     cell_k = np.floor((points[:, :d] - lo) / h).astype(np.int64)

@@ -71,8 +71,8 @@ MATERIAL = (
           choices=VISCOSITY_OPERATORS),
     Param("shifting", "float", 0.0, 0.0, 6.0, "1", "particle shifting strength A: each step moves particles by -A h |v|_max dt grad(rho) / rho0 "
           "towards a uniform arrangement (Skillen et al. 2013, with the largest speed), velocities carried along to first order (warpsph/shifting.py); particles with "
-          "rho < 0.95 rho0 (about two rows under a free surface) or rho > 1.05 rho0 (left to the pressure solve) stay; the per-step factor A |v|_max dt / h is "
-          "capped at 0.06 (a shorter simulation.dt_max lets a larger A act in full); 0 = off"),
+          "rho < 0.95 rho0 (about two rows under a free surface) or rho > 1.05 rho0 (left to the pressure solve) stay; a step shifts in passes of "
+          "at most A |v|_max dt / h = 0.06 each (at most 8; beyond that the step's shift is capped); 0 = off"),
     Param("vorticity", "str", "none", doc="vorticity method; its options go in [fluid.<method>]",
           choices=tuple(VORTICITY_METHODS)),
 )

@@ -102,7 +102,8 @@ class SPHContext:
     """What every SPH pass reads: kernel constants, fluid constants, this step's CSR lists, walls.
 
     fluid_offsets/fluid_indices: CSR fluid->fluid neighbours (self excluded), with per pair x_ij [m],
-    gradW_ij and W_ij (fluid_x, fluid_grad, fluid_w) computed once per step;
+    gradW_ij and W_ij (fluid_x, fluid_grad, fluid_w) computed once per step (and again after each
+    particle-shifting pass but the last, `SolverBase.refresh_pairs`);
     boundary_offsets/boundary_indices/boundary_x/boundary_grad/boundary_w: the same fluid->boundary;
     boundary_position [m], boundary_velocity [m/s], boundary_psi = rho0 V_b [kg],
     boundary_noslip (1 no-slip, 0 free-slip); boundary_motion_velocity: dx_b/dt of the boundary particles

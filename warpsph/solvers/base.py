@@ -80,7 +80,7 @@ class SolverBase:
                            f"{prefix}_grad": nl.pair_grad, f"{prefix}_w": nl.pair_w})
         if self.ctx is None:
             self.ctx = SPHContext()
-        for name, value in fields.items():  # the context persists; only what was reallocated is re-set
+        for name, value in fields.items():  # persistent: arrays re-set when reallocated (kp every step: Warp copies structs)
             if getattr(self.ctx, name) is not value:
                 setattr(self.ctx, name, value)
 
