@@ -35,6 +35,7 @@ from warpsph.sampling import cavity_centerline_profiles, cavity_stream_function,
 
 
 SAMPLE_EVERY = 0.1  # s between profile samples: the particle noise at a station decorrelates within 0.2 s (measured)
+PSI_EVERY = 5  # profile samples per stream-function sample (0.5 s: each costs about 0.3 s)
 
 
 def mean_profiles(samples):
@@ -78,7 +79,7 @@ def main() -> int:
         t1 = time.perf_counter()
         samples.append(in_lid_units(cavity_centerline_profiles(sim), lid))
         shepard.append(in_lid_units(cavity_centerline_profiles(sim, order=0), lid))
-        if (k + 1) % 5 == 0 or k == len(times) - 1:
+        if (k + 1) % PSI_EVERY == 0 or k == len(times) - 1:
             psis.append(cavity_stream_function(sim, n=101, order=1, lid_speed=lid)[2])
         analysis += time.perf_counter() - t1
     wall = time.perf_counter() - t0

@@ -11,8 +11,8 @@ there the launch is one range.
 Measured on the 2-core CPU: a neighbour-loop kernel over 64,000 particles ran 1.79 x faster on two
 threads, over 8,000 particles 1.19 x (waking the second thread costs a fixed fraction of a
 millisecond); the whole 3D dam break step was 1.45 x faster at 64,000 fluid particles (370.6 against
-537.0 ms per step, run back to back) and not faster at 8,000 (76.6 against 75.4 ms), so fewer than `MIN_PARALLEL_PARTICLES` particles run in
-one range.
+537.0 ms per step, run back to back) and not faster at 8,000 (76.6 against 75.4 ms), so fewer than
+`MIN_PARALLEL_PARTICLES` particles run in one range.
 """
 from __future__ import annotations
 
@@ -112,5 +112,9 @@ class ParticleLaunch:
 
 
 def launch_particles(kernel, n: int, inputs, outputs=(), *, device, per_range=()) -> None:
-    """Launch `kernel(first, *inputs, *outputs)` once over particles [0, n), split as `ParticleLaunch`."""
-    ParticleLaunch(kernel, n, inputs, outputs, device=device, per_range=per_range).launch()
+    """Launch `kernel(first, *inputs, *outputs)` once over particles [0, n), split as `ParticleLaunch`
+    (one range: a plain launch, slot 0 of each reduction array taking it all)."""
+    if len(particle_ranges(int(n), device)) == 1:
+        wp.launch(kernel, dim=int(n), inputs=[0, *inputs], outputs=list(outputs), device=device)
+    else:
+        ParticleLaunch(kernel, n, inputs, outputs, device=device, per_range=per_range).launch()

@@ -24,6 +24,13 @@ def interpolate(points, positions, values, *, mass, density, h: float, dimension
     f = np.asarray(values, dtype=np.float64)
     vol = np.broadcast_to(np.asarray(mass, dtype=np.float64), (len(x),)) / np.asarray(density, dtype=np.float64)
     k, j, r = pairs_within(points, x, h, dimension)
+    return _fit(points, x, f, vol, k, j, r, h, dimension, order)
+
+
+def _fit(points, x, f, vol, k, j, r, h: float, dimension: int, order: int) -> np.ndarray:
+    """Value at every point k of the fit (order 0: Shepard average, 1: MLS linear) of values f (n, ...)
+    at x (n, 3), weighted V_j W(r), over the pairs (k, j, r); NaN without weight; order 1 falls back to
+    0 where the point's particles do not span d."""
     w = vol[j] * cubic_w_numpy(r, h, dimension)
     flat = f.reshape(len(x), int(np.prod(f.shape[1:])))  # (n, components)
     weight = np.bincount(k, weights=w, minlength=len(points))
@@ -74,20 +81,6 @@ def pairs_within(points, positions, h: float, dimension: int):
     return k[near], j[near], r[near]
 
 
-def _fit(p, x, f, w, h: float, dimension: int, order: int):
-    """Value at p of the weighted fit (order 0: Shepard average, 1: MLS linear) of values f (k, ...) at x
-    (k, 3) with weights w (k,); NaN without weight; order 1 falls back to 0 where x does not span d."""
-    if w.sum() <= 0:
-        return np.nan
-    value = np.tensordot(w, f, axes=(0, 0)) / w.sum()
-    if order == 1:
-        basis = np.c_[np.ones(len(x)), (x - p)[:, :dimension] / h]  # scaled for conditioning
-        moment = (basis * w[:, None]).T @ basis
-        if np.linalg.cond(moment) < 1e8:
-            value = np.linalg.solve(moment, np.tensordot(basis * w[:, None], f, axes=(0, 0)))[0]
-    return value
-
-
 def velocity_scatter(positions, velocities, *, mass, density, h: float, dimension: int, lo=None, hi=None) -> float:
     """Particle velocity noise [m/s]: RMS over particles of |v_i - a_i|, where a_i is the first-order
     MLS fit (as `interpolate(..., order=1)`) at x_i of the velocities of i's neighbours within h, i left
@@ -103,21 +96,13 @@ def velocity_scatter(positions, velocities, *, mass, density, h: float, dimensio
         inside &= np.all(x[:, :dimension] >= np.asarray(lo, dtype=np.float64)[:dimension], axis=1)
     if hi is not None:
         inside &= np.all(x[:, :dimension] <= np.asarray(hi, dtype=np.float64)[:dimension], axis=1)
-    cells = np.floor(x[:, :dimension] / h).astype(np.int64)
-    buckets: dict = {}
-    for i, c in enumerate(map(tuple, cells)):
-        buckets.setdefault(c, []).append(i)
-    offsets = np.stack(np.meshgrid(*[[-1, 0, 1]] * dimension, indexing="ij"), -1).reshape(-1, dimension)
-    squares = []
-    for i in np.flatnonzero(inside):
-        cand = np.array([j for o in offsets for j in buckets.get(tuple(cells[i] + o), ())])
-        r = np.linalg.norm(x[cand] - x[i], axis=1)
-        near = (r < h) & (cand != i)
-        j = cand[near]
-        fit = _fit(x[i], x[j], v[j], vol[j] * cubic_w_numpy(r[near], h, dimension), h, dimension, 1)
-        if np.all(np.isfinite(fit)):
-            squares.append(np.sum((v[i] - fit) ** 2))
-    return float(np.sqrt(np.mean(squares))) if squares else float("nan")
+    centres = np.flatnonzero(inside)
+    k, j, r = pairs_within(x[centres], x, h, dimension)
+    others = j != centres[k]  # i left out of its own fit
+    fit = _fit(x[centres], x, v, vol, k[others], j[others], r[others], h, dimension, 1)
+    squares = np.sum((v[centres] - fit) ** 2, axis=1)
+    squares = squares[np.isfinite(squares)]
+    return float(np.sqrt(np.mean(squares))) if len(squares) else float("nan")
 
 
 def cavity_centerline_profiles(sim, order: int = 1):

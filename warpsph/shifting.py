@@ -16,17 +16,19 @@ moving down it is what the density solve wants too), the dimensionless strength 
 |dx_i| <= 0.1 (2r) per step (0.1 (2r) / passes per pass). The shift is an explicit diffusion of C,
 stable per pass for a factor A |v|_max dt / h <= 0.06, so a step that asks for more shifts in several
 passes (at most 8, each at the pair data and density of the positions the previous pass left;
-beyond 8 x 0.06 the step's shift is capped). Linearised about the h = 4r lattice, a shift pass s = A h |v|_max dt [m^2] multiplies
-a position perturbation's Fourier mode by 1 - s lambda, with lambda_max h^2 = 16.0 (2D) and 17.0 (3D)
-(alternate lattice planes moving against each other along their normal), so s / h^2 <= 0.06 relaxes
-every 2D mode without overshoot (s lambda_max = 0.96; in 3D 1.02, a 2 % overshoot of the stiffest
-mode) and 0.125 (2D) / 0.117 (3D) is the stability limit. Measured in the lid-driven cavity (one pass per step): 0.06 and 0.09 per step ran for 20..30 s
-at Re = 100; at Re = 1000 (dt = 0.005 s) 0.19 blew up within 0.4 s and 0.1 within 1.3 s, while 0.06
+beyond 8 x 0.06 the step's shift is capped). Linearised about the h = 4r lattice, a shift pass
+s = A h |v|_max dt [m^2] multiplies a position perturbation's Fourier mode by 1 - s lambda, with
+lambda_max h^2 = 16.0 (2D) and 17.0 (3D) (alternate lattice planes moving against each other along
+their normal), so s / h^2 <= 0.06 relaxes every 2D mode without overshoot (s lambda_max = 0.96; in 3D
+1.02, a 2 % overshoot of the stiffest mode) and 0.125 (2D) / 0.117 (3D) is the stability limit.
+Measured in the lid-driven cavity (one pass per step): 0.06 and 0.09 per step ran for 20..30 s at
+Re = 100; at Re = 1000 (dt = 0.005 s) 0.19 blew up within 0.4 s and 0.1 within 1.3 s, while 0.06
 ran (tests/test_shifting.py runs it). A later pass keeps the step's pairs and recomputes x_ij, W_ij and
-gradW_ij from the moved positions: a step moves a particle by at most 0.05 h, so a pair it brings within
-h ends beyond 0.9 h, where W <= 0.002 W(0), and is left out until the next step's neighbour search. Scaling with |v|_max dt makes the
-shift per unit time independent of the step size: a step-count form (dx = -s h^2 grad C) shifted 4 x more per second at 100 x 100 than at
-50 x 50 in the viscosity-limited cavity and doubled the velocity noise the pressure solve makes of
+gradW_ij from the moved positions: a step moves a particle by at most 0.05 h, so a pair it brings
+within h ends beyond 0.9 h, where W <= 0.002 W(0), and is left out until the next step's neighbour
+search. Scaling with |v|_max dt makes the shift per unit time independent of the step size: a
+step-count form (dx = -s h^2 grad C) shifted 4 x more per second at 100 x 100 than at 50 x 50 in the
+viscosity-limited cavity and doubled the velocity noise the pressure solve makes of
 it (measured). A fluid at rest is not shifted. The particle carries its velocity to the new place to
 first order: v_i <- v_i + G_i dx_i, G_i the kernel-gradient-corrected velocity gradient, so a linear
 flow is left unchanged away from walls. At Re = 1000 (lid-driven cavity, nu = 0.001) a strong shift (A = 2 at

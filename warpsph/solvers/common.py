@@ -8,34 +8,35 @@ from ..sph import SPHContext, cubic_w, store_pair
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
 
-@wp.kernel
-def density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
-    """rho_i = sum_j m_j W_ij (self included) + sum_b rho0 V_b W_ib."""
-    i = first + wp.tid()
+@wp.func
+def density_sum(ctx: SPHContext, i: int) -> float:
+    """rho_i = sum_j m_j W_ij (self included) + sum_b rho0 V_b W_ib over this step's pairs [kg/m^3]."""
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
         rho += ctx.mass * ctx.fluid_w[n]
     for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
-        b = ctx.boundary_indices[n]
-        rho += ctx.boundary_psi[b] * ctx.boundary_w[n]
-    density[i] = rho
+        rho += ctx.boundary_psi[ctx.boundary_indices[n]] * ctx.boundary_w[n]
+    return rho
+
+
+@wp.kernel
+def density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
+    """density[i] = `density_sum`."""
+    i = first + wp.tid()
+    density[i] = density_sum(ctx, i)
 
 
 @wp.kernel
 def refresh_pairs_density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
     """After a small move of the fluid, keeping this step's pairs: x_ij, gradW_ij, W_ij of every listed
-    fluid and boundary pair at the current positions, and rho_i (as `density_kernel`) from them."""
+    fluid and boundary pair at the current positions, and rho_i (`density_sum`) from them."""
     i = first + wp.tid()
     xi = x[i]
-    rho = ctx.mass * cubic_w(0.0, ctx.kp)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
         store_pair(xi, x[ctx.fluid_indices[n]], n, ctx.kp, ctx.fluid_x, ctx.fluid_grad, ctx.fluid_w)
-        rho += ctx.mass * ctx.fluid_w[n]
     for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
-        b = ctx.boundary_indices[n]
-        store_pair(xi, ctx.boundary_position[b], n, ctx.kp, ctx.boundary_x, ctx.boundary_grad, ctx.boundary_w)
-        rho += ctx.boundary_psi[b] * ctx.boundary_w[n]
-    density[i] = rho
+        store_pair(xi, ctx.boundary_position[ctx.boundary_indices[n]], n, ctx.kp, ctx.boundary_x, ctx.boundary_grad, ctx.boundary_w)
+    density[i] = density_sum(ctx, i)
 
 
 @wp.kernel
