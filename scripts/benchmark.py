@@ -27,20 +27,22 @@ import warpsph  # noqa: E402
 
 
 def run_one(radius: float, end_time: float, device: str, vorticity: str, output: str | None, scene_name: str = "dam_break",
-            settings=()) -> dict:
+            settings=(), graph: str = "auto") -> dict:
     overrides = [f"simulation.particle_radius={radius}", f"simulation.end_time={end_time}", f'fluid.vorticity="{vorticity}"', *settings]
     path = ROOT / "scenes" / f"{scene_name}.toml"
     # compile every kernel of this configuration outside the timed run: one step of a coarse copy
     coarse = warpsph.load_scene(path, overrides=overrides + ["simulation.particle_radius=0.1"])
-    warpsph.Simulation(coarse, device=device).step()
+    warm = warpsph.Simulation(coarse, device=device, graph=graph)
+    for _ in range(3):  # with a graph: the eager first step, the capture, a replay
+        warm.step()
     t0 = time.perf_counter()
     scene = warpsph.load_scene(path, overrides=overrides)  # obstacles: meshes load here
-    sim = warpsph.Simulation(scene, device=device, profile=True)
+    sim = warpsph.Simulation(scene, device=device, profile=True, graph=graph)
     setup = time.perf_counter() - t0
     summary = sim.run(end_time=end_time, output=output)
     phases = summary.phase_seconds
     return {
-        "scene": scene_name, "radius": radius, "device": sim.device, "vorticity": vorticity,
+        "scene": scene_name, "radius": radius, "device": sim.device, "vorticity": vorticity, "graph": sim.solver.graph_mode,
         "fluid_particles": sim.model.fluid_count, "boundary_particles": sim.model.boundary_count,
         "steps": summary.steps, "sim_time": summary.simulated_time, "setup_s": setup,
         "wall_s": summary.wall_seconds, "wall_per_sim_s": summary.wall_seconds / summary.simulated_time,
@@ -71,6 +73,8 @@ def main() -> int:
     ap.add_argument("--radius", type=float, nargs="+", default=[0.025, 0.0125])
     ap.add_argument("--end-time", type=float, default=1.0, help="simulated seconds per run")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--graph", choices=["auto", "on", "off"], nargs="+", default=["auto"],
+                    help="step graph capture (auto: on a GPU only); several values time each")
     ap.add_argument("--vorticity", choices=["none", "confinement", "micropolar"], nargs="+", default=["none"])
     ap.add_argument("--scene", default="dam_break", help="shipped scene to time (dam_break, dam_break_obstacle, ...)")
     ap.add_argument("--sampling", action="store_true", help="also time the obstacle surface sampling of the shipped scenes (uncached)")
@@ -82,14 +86,14 @@ def main() -> int:
     if a.sampling:
         time_sampling(a.radius)
     for radius in a.radius:
-        for vort in a.vorticity:
-            r = run_one(radius, a.end_time, a.device, vort, a.output, a.scene, a.set)
+        for vort, graph in [(v, g) for v in a.vorticity for g in a.graph]:
+            r = run_one(radius, a.end_time, a.device, vort, a.output, a.scene, a.set, graph)
             if a.json:
                 print(json.dumps(r))
                 continue
             phases = " ".join(f"{k}={v:.2f}s" for k, v in r["phase_s"].items())
             extra = "".join(f" set:{kv}" for kv in a.set)
-            print(f"warpsph scene={a.scene}{extra} radius={radius} vorticity={vort} device={r['device']} fluid_particles={r['fluid_particles']} "
+            print(f"warpsph scene={a.scene}{extra} radius={radius} vorticity={vort} device={r['device']} graph={r['graph']} fluid_particles={r['fluid_particles']} "
                   f"boundary_particles={r['boundary_particles']} steps={r['steps']} sim_time={r['sim_time']:.3f} "
                   f"wall_s={r['wall_s']:.2f} wall_per_sim_s={r['wall_per_sim_s']:.2f} ms_per_step={r['ms_per_step']:.1f} "
                   f"iterations={r['mean_pressure_iterations']:.2f}/{r['mean_divergence_iterations']:.2f} {phases}", flush=True)

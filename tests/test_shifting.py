@@ -191,7 +191,7 @@ def test_next_to_walls_a_couette_flow_is_carried_to_the_extrapolation_error():
     assert relative.mean() < 0.05 and relative.max() < 0.25, (relative.mean(), relative.max())
 
 
-def test_the_per_step_cap_keeps_a_strong_shift_stable(monkeypatch):
+def test_the_per_step_cap_keeps_a_strong_shift_stable():
     """The factor A |v|_max dt / h is capped at 0.06 per pass (MAX_STEP_FACTOR), at most 8 passes per
     step (MAX_PASSES), beyond which the step's shift is capped. The Re = 1000 cavity at 25 x 25 with
     A = 6 at dt = 8 ms asks for 10 |v|_max / U passes' worth per step: once the flow is going it runs
@@ -205,10 +205,8 @@ def test_the_per_step_cap_keeps_a_strong_shift_stable(monkeypatch):
                                overrides=["simulation.particle_radius=0.02", "simulation.end_time=1.0", "fluid.viscosity=0.001",
                                           "fluid.shifting=6", "simulation.dt_max=0.008"])
     sim = warpsph.Simulation(scene)
-    passes = []
-    split = sim.solver.shifting.passes
-    monkeypatch.setattr(sim.solver.shifting, "passes", lambda *a: passes.append(split(*a)) or passes[-1])
-    summary = sim.run()
+    passes = []  # (passes, factor per pass) of every step, as the device planned them
+    summary = sim.run(progress=lambda s: passes.append(s.solver.shifting.last_plan()))
     assert summary.max_density_error < 0.10
     assert max(p for p, _ in passes) == MAX_PASSES
     capped = [f for p, f in passes if p == MAX_PASSES]

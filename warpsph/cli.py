@@ -38,6 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="simulate a scene and write a USD animation")
     run.add_argument("scene", nargs="?", help=f"scene file (.toml); default: the shipped '{DEFAULT_SCENE}' scene")
     run.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:N")
+    run.add_argument("--graph", choices=("auto", "on", "off"), default="auto",
+                     help="capture the step into a graph and replay it (CUDA graph on a GPU; auto: on a GPU only)")
     run.add_argument("--output", "-o", help="output .usdc or .usda (default: <scene name>.usdc in the current directory)")
     run.add_argument("--end-time", type=_positive_float("--end-time"), help="simulated seconds (overrides simulation.end_time)")
     run.add_argument("--fps", type=_positive_float("--fps"), help="output frames per second (overrides simulation.fps)")
@@ -130,7 +132,7 @@ def cmd_run(args) -> int:
     output = choose_output(args.output, scene, overwrite=args.overwrite)
     from .simulation import Simulation
 
-    sim = Simulation(scene, device=args.device)
+    sim = Simulation(scene, device=args.device, graph=args.graph)
     end = scene.simulation.end_time
     bar = None
     progress = None

@@ -165,11 +165,15 @@ class State:
         return array
 
     def reorder(self, permutation: wp.array) -> None:
-        """Permute every field so that new[i] = old[permutation[i]]."""
-        for name, arr in list(self.fields.items()):
-            out = wp.empty_like(arr)
-            wp.launch(gather_kernel, dim=arr.shape[0], inputs=[arr, permutation], outputs=[out], device=self.device)
-            self.add_field(name, out)
+        """Permute every field in place so that new[i] = old[permutation[i]] (each array keeps its address,
+        so a captured step stays valid)."""
+        scratch = {}
+        for arr in self.fields.values():
+            tmp = scratch.get(arr.dtype)
+            if tmp is None or tmp.shape != arr.shape:
+                tmp = scratch[arr.dtype] = wp.empty_like(arr)
+            wp.launch(gather_kernel, dim=arr.shape[0], inputs=[arr, permutation], outputs=[tmp], device=self.device)
+            wp.copy(arr, tmp)
 
 
 @wp.kernel

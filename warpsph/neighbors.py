@@ -124,6 +124,7 @@ class NeighborList:
         self.counts = None
         self.scratch = None
         self.total = 0
+        self._empty = True
         self.largest = wp.zeros(REDUCTION_SLOTS, dtype=int, device=device)  # one slot per particle range
         self.near = wp.zeros(1, dtype=wp.uint8, device=device)
         self.near_dims = wp.vec3i(0, 0, 0)
@@ -158,13 +159,21 @@ class NeighborList:
 
     def build(self, query: wp.array, points: wp.array, *, rebuild_grid: bool = True) -> None:
         """Rebuild the list for `query` points among `points` (both vec3 arrays on this device)."""
+        self.search(query, points, rebuild_grid=rebuild_grid)
+        self.compact(query, points)
+
+    def search(self, query: wp.array, points: wp.array, *, rebuild_grid: bool = True) -> None:
+        """First half of `build`: grid, queries, counts and offsets, growing the scratch stride and the pair
+        arrays when they are too small. It reads two numbers back (the largest count and the total), so it
+        runs outside a captured step; `compact` then needs no host."""
         n = query.shape[0]
         dev = self.device
         if self.offsets is None or self.offsets.shape[0] != n + 1:
             self.offsets = wp.zeros(n + 1, dtype=int, device=dev)
             self.counts = wp.zeros(max(n, 1), dtype=int, device=dev)
             self.scratch = None
-        if points.shape[0] == 0 or n == 0:
+        self._empty = points.shape[0] == 0 or n == 0
+        if self._empty:
             self.offsets.zero_()
             self.total = 0
             return
@@ -186,8 +195,17 @@ class NeighborList:
             self.scratch = None
         if self.indices.shape[0] < self.total:
             self._allocate_pairs(int(self.total * 1.25) + 16)
-        launch_particles(compact_neighbors, n, [query, points, self.scratch, self.counts, self.offsets, self.stride, self.kernel],
-                         [self.indices, self.pair_x, self.pair_grad, self.pair_w], device=dev)
+
+    def compact(self, query: wp.array, points: wp.array) -> None:
+        """Second half of `build`: scratch -> CSR with the pair data (device only; capturable)."""
+        if self._empty:
+            return
+        launch_particles(compact_neighbors, query.shape[0], [query, points, self.scratch, self.counts, self.offsets, self.stride, self.kernel],
+                         [self.indices, self.pair_x, self.pair_grad, self.pair_w], device=self.device)
+
+    def arrays(self) -> tuple:
+        """Every array and launch constant a captured `compact` and the passes reading the list depend on."""
+        return (self.offsets, self.counts, self.scratch, self.indices, self.pair_x, self.pair_grad, self.pair_w, self.stride, self._empty)
 
 
 @wp.kernel

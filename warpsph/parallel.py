@@ -16,7 +16,9 @@ millisecond); the whole 3D dam break step was 1.45 x faster at 64,000 fluid part
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
@@ -69,9 +71,26 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_pool_after_fork)
 
 
+_serial = threading.local()
+
+
+@contextlib.contextmanager
+def serial_launches():
+    """Within the block every particle launch of this thread is one range: a graph capture records the
+    launches of the capturing thread only (warp's CPU capture is thread-local)."""
+    depth = getattr(_serial, "depth", 0)
+    _serial.depth = depth + 1
+    try:
+        yield
+    finally:
+        _serial.depth = depth
+
+
 def particle_ranges(n: int, device) -> list[tuple[int, int]]:
-    """(first, count) ranges covering particles [0, n): one on CUDA or for small n, else one per CPU thread."""
-    threads = cpu_threads() if wp.get_device(device).is_cpu and n >= MIN_PARALLEL_PARTICLES else 1
+    """(first, count) ranges covering particles [0, n): one on CUDA, for small n or in `serial_launches`,
+    else one per CPU thread."""
+    parallel = wp.get_device(device).is_cpu and n >= MIN_PARALLEL_PARTICLES and not getattr(_serial, "depth", 0)
+    threads = cpu_threads() if parallel else 1
     bounds = [n * k // threads for k in range(threads + 1)]
     return [(bounds[k], bounds[k + 1] - bounds[k]) for k in range(threads)]
 

@@ -56,8 +56,6 @@ it the peak was +10 %, and +5 % after 5 steps (tests/test_shipped_scenes.py); in
 """
 from __future__ import annotations
 
-import math
-
 import warp as wp
 
 from .forces.viscosity import WallVelocities
@@ -72,11 +70,13 @@ MAX_PASSES = 8  # passes per step at most; beyond MAX_PASSES x MAX_STEP_FACTOR t
 
 @wp.kernel
 def shift_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float), wall_velocity: wp.array(dtype=wp.vec3),
-                 strength: float, max_shift: float, surface_threshold: float, compression_threshold: float, shift: wp.array(dtype=wp.vec3),
+                 plan: wp.array(dtype=wp.float64), surface_threshold: float, compression_threshold: float, shift: wp.array(dtype=wp.vec3),
                  shifted_velocity: wp.array(dtype=wp.vec3)):
-    """shift[i] = dx_i = -strength grad C_i [m] (strength = A h |v|_max dt [m^2], module docstring) and
-    shifted_velocity[i] = v_i + G_i dx_i [m/s]."""
+    """shift[i] = dx_i = -strength grad C_i [m], |dx_i| <= max_shift (strength = plan[1] = A h |v|_max dt / passes [m^2],
+    max_shift = plan[2] [m], `shift_plan_kernel`) and shifted_velocity[i] = v_i + G_i dx_i [m/s]."""
     i = first + wp.tid()
+    strength = float(plan[1])
+    max_shift = float(plan[2])
     grad_rho = wp.vec3(0.0)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
         grad_rho += ctx.mass * ctx.fluid_grad[n]
@@ -101,6 +101,42 @@ def apply_shift_kernel(shift: wp.array(dtype=wp.vec3), shifted_velocity: wp.arra
     v[i] = shifted_velocity[i]
 
 
+@wp.kernel
+def shift_plan_kernel(speed: wp.array(dtype=float), speed_given: wp.float64, dt: wp.array(dtype=wp.float64), strength: wp.float64, h: wp.float64,
+                      cap: wp.float64, max_passes: int, max_step_shift: wp.float64, plan: wp.array(dtype=wp.float64),
+                      passes_done: wp.array(dtype=int), more: wp.array(dtype=int)):
+    """The step's shift A h |v|_max dt [m^2] (|v|_max = speed[0], or speed_given when >= 0; dt = dt[0]) split into the fewest passes of
+    at most cap = MAX_STEP_FACTOR h^2 (at most max_passes; beyond, the shift per step is capped):
+    plan = (passes, factor per pass [m^2], |dx| clamp per pass = max_step_shift / passes [m]);
+    passes_done = 0 and more = (passes > 0), the loop condition of `ParticleShifting.apply`."""
+    vmax = speed_given
+    if vmax < wp.float64(0.0):
+        vmax = wp.float64(speed[0])
+    total = strength * h * vmax * dt[0]
+    passes = int(0)
+    factor = wp.float64(0.0)
+    if total > wp.float64(0.0):
+        passes = wp.min(max_passes, wp.max(1, int(wp.ceil(total / cap - wp.float64(1e-9)))))
+        factor = wp.min(total / wp.float64(passes), cap)
+    plan[0] = wp.float64(passes)
+    plan[1] = factor
+    plan[2] = max_step_shift / wp.float64(wp.max(passes, 1))
+    passes_done[0] = 0
+    more[0] = 0
+    if passes > 0:
+        more[0] = 1
+
+
+@wp.kernel
+def next_pass_kernel(plan: wp.array(dtype=wp.float64), passes_done: wp.array(dtype=int), more: wp.array(dtype=int)):
+    """passes_done += 1; more = passes_done < plan[0]."""
+    done = passes_done[0] + 1
+    passes_done[0] = done
+    more[0] = 0
+    if wp.float64(done) < plan[0]:
+        more[0] = 1
+
+
 class ParticleShifting:
     """Per-step particle shifting with strength A (module docstring); `apply` reads this step's pair
     data, so the solver calls it after its pressure solve and before advection."""
@@ -112,34 +148,37 @@ class ParticleShifting:
         self._shift = self._velocity = None
         self._walls = WallVelocities()
 
-    def apply(self, solver, state, dt: float, max_speed: float) -> None:
-        """Shift for a step of dt [s] whose largest fluid speed is max_speed [m/s]."""
+    def apply(self, solver, state, dt: float | None = None, max_speed: float | None = None) -> None:
+        """Shift for this step: dt [s] and the largest fluid speed max_speed [m/s] are the solver's device
+        values (`dt_array`, `stats[0]`) unless given. The pass count is decided on the device and the
+        passes loop through `wp.capture_while`, so a captured step needs no host read."""
         m = solver.model
+        dev = m.device
         if self._shift is None or self._shift.shape[0] != m.fluid_count:
-            self._shift = wp.zeros(m.fluid_count, dtype=wp.vec3, device=m.device)
-            self._velocity = wp.zeros(m.fluid_count, dtype=wp.vec3, device=m.device)
-        passes, factor = self.passes(m.support_radius, max_speed, dt)
-        if factor <= 0.0:
-            return
-        for k in range(passes):
-            if k > 0:
-                solver.refresh_pairs(state)  # pair data and density at the shifted positions
+            self._shift = wp.zeros(m.fluid_count, dtype=wp.vec3, device=dev)
+            self._velocity = wp.zeros(m.fluid_count, dtype=wp.vec3, device=dev)
+            self.plan = wp.zeros(3, dtype=wp.float64, device=dev)
+            self._passes_done = wp.zeros(1, dtype=int, device=dev)
+            self._more = wp.zeros(1, dtype=int, device=dev)
+        dt_array = solver.dt_array if dt is None else wp.array([dt], dtype=wp.float64, device=dev)
+        h = m.support_radius
+        wp.launch(shift_plan_kernel, dim=1, inputs=[solver.stats, -1.0 if max_speed is None else float(max_speed), dt_array, self.strength, h, MAX_STEP_FACTOR * h * h, MAX_PASSES, 0.1 * m.spacing],
+                  outputs=[self.plan, self._passes_done, self._more], device=dev)
+
+        def one_pass():
             # 2 v_wall - v~_b on no-slip walls, v~_b on free-slip ones, from this step's corrected velocity
             walls = self._walls.compute(solver, state, free_slip_mirror=True)
             launch_particles(shift_kernel, m.fluid_count,
-                             [solver.ctx, state.velocity, state.density, walls, float(factor), 0.1 * m.spacing / passes, self.surface_threshold,
-                              self.compression_threshold],
-                             [self._shift, self._velocity], device=m.device)
+                             [solver.ctx, state.velocity, state.density, walls, self.plan, self.surface_threshold, self.compression_threshold],
+                             [self._shift, self._velocity], device=dev)
             wp.launch(apply_shift_kernel, dim=m.fluid_count, inputs=[self._shift, self._velocity],
-                      outputs=[state.position, state.velocity], device=m.device)
+                      outputs=[state.position, state.velocity], device=dev)
+            wp.launch(next_pass_kernel, dim=1, inputs=[self.plan], outputs=[self._passes_done, self._more], device=dev)
+            solver.refresh_pairs(state, gate=self._more)  # pair data and density at the shifted positions, for the next pass
 
-    def passes(self, h: float, max_speed: float, dt: float) -> tuple[int, float]:
-        """(passes, factor per pass [m^2]) for a step of dt [s]: the step's shift A h |v|_max dt split
-        into the fewest passes of at most MAX_STEP_FACTOR h^2 each (at most MAX_PASSES; beyond that the
-        shift per step is capped)."""
-        total = self.strength * h * max_speed * dt
-        cap = MAX_STEP_FACTOR * h * h
-        if total <= 0.0:
-            return 0, 0.0
-        passes = min(MAX_PASSES, max(1, math.ceil(total / cap - 1e-9)))
-        return passes, min(total / passes, cap)
+        wp.capture_while(self._more, one_pass)
+
+    def last_plan(self) -> tuple[int, float]:
+        """(passes, factor per pass [m^2]) of the last `apply` (a host read; for tests and diagnostics)."""
+        plan = self.plan.numpy()
+        return int(plan[0]), float(plan[1])

@@ -22,6 +22,7 @@ from .model import ModelBuilder
 from .neighbors import cell_order
 from .parallel import cpu_threads
 from .solvers import SOLVERS
+from .solvers.base import GRAPH_MODES
 from .sph import curl_velocity_kernel
 from .timers import PhaseTimers
 
@@ -68,15 +69,25 @@ class Simulation:
 
     `step()` advances one adaptive time step; `run()` integrates to the end time writing frames;
     `fluid_numpy()` / `set_fluid_numpy()` read and script the particles in stable id order.
+    graph: "on" captures the step after the neighbour search into a graph once and replays it (a CUDA
+    graph on a GPU, Warp's recorded CPU graph on the CPU; the same results bit for bit, fewer launches
+    and host waits), "off" launches every kernel from Python. "auto" (default) is "on" on a GPU with
+    CUDA 12.4+ and on the CPU for scenes that run on one thread anyway; "off" for CPU scenes split
+    over several cores (parallel.py), which a one-thread replay would slow down (solvers/base.py).
     """
 
-    def __init__(self, scene, device: str = "cpu", *, profile: bool = False):
+    def __init__(self, scene, device: str = "cpu", *, profile: bool = False, graph: str = "auto"):
         wp.init()
         try:
             self.device = str(wp.get_device(device))
         except Exception as e:  # warp raises plain RuntimeError/ValueError for unknown devices
             raise WarpsphError(f"--device: cannot use device '{device}': {e}") from None
         cpu_threads()  # a malformed WARPSPH_CPU_THREADS fails here, before any work
+        if graph not in GRAPH_MODES:
+            raise WarpsphError(f"--graph: expected one of {', '.join(GRAPH_MODES)}, got {graph!r}")
+        if graph == "on" and wp.get_device(self.device).is_cuda and not wp.is_conditional_graph_supported():
+            raise WarpsphError(f"--graph on: the captured step loops on the device (conditional graph nodes), which needs "
+                               f"a CUDA 12.4+ driver and Warp built with CUDA 12.4+; use --graph off on {self.device}")
         self.scene = scene
         self.config = scene.simulation
         self.timers = PhaseTimers(self.device, synchronize=profile)
@@ -100,7 +111,7 @@ class Simulation:
                               f"= {fluid.viscosity:g} and fluid.xsph = 0: the micropolar coupling may amplify noise "
                               f"(set viscosity >= transfer_coefficient / 2 or xsph > 0)", stacklevel=2)
         self.solver = SOLVERS[scene.solver.name](self.model, self.state, options=scene.solver.options, forces=forces,
-                                                 config=self.config, timers=self.timers,
+                                                 config=self.config, timers=self.timers, graph=graph,
                                                  shifting=ParticleShifting(fluid.shifting, compression_threshold=1.05) if fluid.shifting > 0.0 else None)
         self.time = 0.0
         self.step_count = 0

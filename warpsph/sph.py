@@ -255,3 +255,16 @@ def lattice_kernel_sum(spacing: float, h: float, dimension: int) -> float:
     grids = np.meshgrid(*([axis] * dimension), indexing="ij")
     r = np.sqrt(sum(g**2 for g in grids))
     return float(cubic_w_numpy(r, h, dimension).sum())
+
+
+@wp.func
+def step_dt(dt: wp.array(dtype=wp.float64)) -> float:
+    """This step's dt [s], kept on the device in float64 (`SolverBase.dt_array`), as the float32 the kernels use."""
+    return float(dt[0])
+
+
+def as_dt_array(dt, device) -> wp.array:
+    """A plug-in's dt argument as the one-element float64 device array kernels read (a float is copied in)."""
+    if isinstance(dt, wp.array):
+        return dt
+    return wp.array([float(dt)], dtype=wp.float64, device=device)

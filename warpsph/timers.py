@@ -16,9 +16,22 @@ class PhaseTimers:
         self.device = device
         self.synchronize = synchronize
         self.seconds: dict[str, float] = defaultdict(float)
+        self._paused = 0
+
+    @contextmanager
+    def paused(self):
+        """No timing (and no device waits) inside: while a step is being captured into a graph."""
+        self._paused += 1
+        try:
+            yield
+        finally:
+            self._paused -= 1
 
     @contextmanager
     def phase(self, name: str):
+        if self._paused:
+            yield
+            return
         if self.synchronize:
             wp.synchronize_device(self.device)
         t0 = time.perf_counter()

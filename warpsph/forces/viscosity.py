@@ -30,17 +30,19 @@ from __future__ import annotations
 import warp as wp
 
 from ..parallel import launch_particles
-from ..sph import SPHContext, corrected_velocity_gradient
+from ..sph import SPHContext, as_dt_array, corrected_velocity_gradient
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
 
 @wp.kernel
 def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
-                          wall_velocity: wp.array(dtype=wp.vec3), nu: float, xsph_rate: float, accel: wp.array(dtype=wp.vec3)):
+                          wall_velocity: wp.array(dtype=wp.vec3), nu: float, xsph: wp.float64, dt: wp.array(dtype=wp.float64),
+                          accel: wp.array(dtype=wp.vec3)):
     """a_i += 2 (d + 2) nu sum_j V_j (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij   (walls at their velocity)
     a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                                           (XSPH as a rate)."""
     i = first + wp.tid()
+    xsph_rate = float(xsph / dt[0])
     vi = v[i]
     eps = 0.01 * ctx.kp.h * ctx.kp.h
     visc = 2.0 * float(ctx.dimension + 2) * nu
@@ -81,11 +83,12 @@ def laplacian_weight(xij: wp.vec3, grad: wp.vec3, volume: float, eps: float) -> 
 @wp.kernel
 def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                                      wall_velocity: wp.array(dtype=wp.vec3), grad_v: wp.array(dtype=wp.mat33), nu: float,
-                                     xsph_rate: float, accel: wp.array(dtype=wp.vec3)):
+                                     xsph: wp.float64, dt: wp.array(dtype=wp.float64), accel: wp.array(dtype=wp.vec3)):
     """a_i += nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji)   (`laplacian_weight`;
     walls at their viscous velocity)
     a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                                  (XSPH as a rate, fluid only)."""
     i = first + wp.tid()
+    xsph_rate = float(xsph / dt[0])
     vi = v[i]
     gi = grad_v[i]
     eps = 0.01 * ctx.kp.h * ctx.kp.h
@@ -194,8 +197,10 @@ class ForceViscosity:
         walls; with the consistent operator the interpolated fluid velocity on free-slip walls."""
         return self._walls.compute(solver, state, free_slip_mirror=self.operator == "consistent")
 
-    def apply(self, solver, state, accel, dt: float) -> None:
+    def apply(self, solver, state, accel, dt) -> None:
+        """accel += viscosity + XSPH for a step of dt [s] (a float or the solver's float64 device array)."""
         m = solver.model
+        dt = as_dt_array(dt, m.device)
         walls = self.wall_velocities(solver, state) if self.nu > 0.0 else m.boundary_velocity
         if self.operator == "consistent" and self.nu > 0.0:
             if self._grad_v is None or self._grad_v.shape[0] != m.fluid_count:
@@ -203,9 +208,9 @@ class ForceViscosity:
             launch_particles(velocity_gradient_kernel, m.fluid_count, [solver.ctx, state.velocity, state.density, walls],
                              [self._grad_v], device=m.device)
             launch_particles(consistent_viscosity_xsph_kernel, m.fluid_count,
-                             [solver.ctx, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph / dt],
+                             [solver.ctx, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph, dt],
                              [accel], device=m.device)
             return
         launch_particles(viscosity_xsph_kernel, m.fluid_count,
-                         [solver.ctx, state.position, state.velocity, state.density, walls, self.nu, self.xsph / dt],
+                         [solver.ctx, state.position, state.velocity, state.density, walls, self.nu, self.xsph, dt],
                          [accel], device=m.device)

@@ -19,7 +19,7 @@ import warp as wp
 
 from ..params import Param
 from ..parallel import launch_particles
-from ..sph import SPHContext, curl_velocity
+from ..sph import SPHContext, as_dt_array, curl_velocity, step_dt
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -100,7 +100,7 @@ class ForceVorticityConfinement:
         """omega_i = <curl v>_i [1/s] of the last `apply` (in the particle order of that step)."""
         self._norm = wp.zeros(n, dtype=float, device=dev)
 
-    def apply(self, solver, state, accel, dt: float) -> None:
+    def apply(self, solver, state, accel, dt) -> None:
         """(a) omega = <curl v>; (b) eta = <grad |omega|>, N = eta/|eta|; (c) accel += epsilon (N x omega)."""
         m = solver.model
         n, dev, ctx = m.fluid_count, m.device, solver.ctx
@@ -142,7 +142,7 @@ def spin_terms(ctx: SPHContext, i: int, omega: wp.array(dtype=wp.vec3), density:
 
 @wp.kernel
 def micropolar_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
-                      omega: wp.array(dtype=wp.vec3), nu_t: float, spin_rate: float, angular_xsph: float, dt: float,
+                      omega: wp.array(dtype=wp.vec3), nu_t: float, spin_rate: float, angular_xsph: float, dt_array: wp.array(dtype=wp.float64),
                       update_spin: int, accel: wp.array(dtype=wp.vec3), curl_v: wp.array(dtype=wp.vec3),
                       omega_next: wp.array(dtype=wp.vec3)):
     """One micropolar pass, reading the OLD omega only (Jacobi style):
@@ -157,7 +157,7 @@ def micropolar_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v
     curl_v[i] = cv
     wi = omega[i]
     if update_spin != 0:
-        b = dt * spin_rate
+        b = step_dt(dt_array) * spin_rate
         wi = (wi + angular_xsph * smooth + b * cv) / (1.0 + 2.0 * b)
     omega_next[i] = wi
 
@@ -193,8 +193,8 @@ class ForceMicropolar:
         """<curl v>_i [1/s] of the last `apply` (in the particle order of that step)."""
         self._omega_next = wp.zeros(n, dtype=wp.vec3, device=dev)
 
-    def apply(self, solver, state, accel, dt: float) -> None:
-        """accel += nu_t <curl omega(old)>; omega <- implicit update from <curl v> at this step's velocity.
+    def apply(self, solver, state, accel, dt) -> None:
+        """dt [s]: a float or the solver's float64 device array. accel += nu_t <curl omega(old)>; omega <- implicit update from <curl v> at this step's velocity.
 
         Discrete forms. Linear force: the difference form sum_j V_j (omega_i - omega_j) x gradW_ij is NOT
         pairwise antisymmetric (with gradW_ji = -gradW_ij its i<->j swap gives the same force, so the pair
@@ -219,7 +219,7 @@ class ForceMicropolar:
         update = self.inverse_microinertia > 0.0
         launch_particles(micropolar_kernel, n,
                          [solver.ctx, state.position, state.velocity, state.density, state.angular_velocity, self.nu_t,
-                          self.nu_t * self.inverse_microinertia, self.angular_xsph, float(dt), int(update)],
+                          self.nu_t * self.inverse_microinertia, self.angular_xsph, as_dt_array(dt, dev), int(update)],
                          [accel, self.vorticity, self._omega_next], device=dev)
         if update:
             wp.copy(state.angular_velocity, self._omega_next)

@@ -21,7 +21,7 @@ def save_checkpoint(sim, path) -> Path:
     arrays = {f"field_{name}": arr.numpy()[order] for name, arr in sim.state.fields.items()}
     meta = {"format": FORMAT, "time": sim.time, "step_count": sim.step_count, "dt": sim.solver.dt,
             "fluid_count": sim.model.fluid_count, "solver": sim.solver.name,
-            "last_dt": getattr(sim.solver, "_last_dt", None)}
+            "last_dt": sim.solver.solve_history()}
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     with open(tmp, "wb") as f:
         np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
@@ -46,7 +46,6 @@ def load_checkpoint(sim, path) -> None:
     if missing:
         raise WarpsphError(f"{path}: checkpoint lacks fields {', '.join(missing)} (saved with another vorticity method?)")
     for name, arr in list(sim.state.fields.items()):
-        sim.state.add_field(name, wp.array(data[f"field_{name}"], dtype=arr.dtype, device=sim.device))
-    sim.time, sim.step_count, sim.solver.dt = float(meta["time"]), int(meta["step_count"]), float(meta["dt"])
-    if meta.get("last_dt") is not None and hasattr(sim.solver, "_last_dt"):
-        sim.solver._last_dt = dict(meta["last_dt"])
+        arr.assign(wp.array(data[f"field_{name}"], dtype=arr.dtype, device=sim.device))  # in place: a captured step stays valid
+    sim.time, sim.step_count = float(meta["time"]), int(meta["step_count"])
+    sim.solver.restore_history(float(meta["dt"]), meta.get("last_dt") or {})

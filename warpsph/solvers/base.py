@@ -9,9 +9,10 @@ import warp as wp
 
 from ..errors import SimulationError
 from ..neighbors import NeighborList
-from ..parallel import launch_particles
-from ..sph import SPHContext
-from .common import add_scaled_kernel, advect_kernel, density_kernel, fill_gravity_kernel, refresh_pairs_density_kernel, step_stats_kernel
+from ..parallel import launch_particles, particle_ranges, serial_launches
+from ..sph import SPHContext, as_dt_array
+from .common import (add_scaled_kernel, advect_kernel, density_kernel, fill_gravity_kernel, refresh_pairs_density_kernel, step_report_kernel,
+                     step_size_kernel, step_stats_kernel)
 
 
 @dataclass
@@ -24,21 +25,30 @@ class StepInfo:
     density_error: float = 0.0
 
 
+GRAPH_MODES = ("auto", "on", "off")  # Simulation(graph=...): capture the step into a graph and replay it
+
+
 class SolverBase:
-    """Shared machinery; subclasses implement `step`.
+    """Shared machinery; subclasses implement `advance`, the part of a step after the neighbour search.
 
     The step reads one fluid->fluid and one fluid->boundary CSR list, built by `update_neighbors`.
-    Non-pressure forces are plug-ins (objects with `apply(solver, state, accel, dt)`) that add into one
-    shared acceleration array that starts with gravity.
+    Non-pressure forces are plug-ins (objects with `apply(solver, state, accel, dt)`, dt a one-element
+    float64 device array [s]) that add into one shared acceleration array that starts with gravity.
+
+    A step keeps its decisions on the device: dt (`dt_array`, float64), the solves' stopping tests and
+    the shifting passes are written by kernels and steer the loops through `wp.capture_while`, so
+    `advance` issues no host read and can be captured once into a graph (a CUDA graph on `cuda:N`,
+    Warp's recorded CPU graph on `cpu`) and replayed every step (`graph="on"`). The neighbour search
+    before it reads two counts back per list (to size the lists) and stays outside the graph; after
+    the step one small report (dt, max|v|, blow-up counts, iterations, errors) is read.
     """
 
     name = "base"
     PARAMETERS = ()
 
-    def __init__(self, model, state, *, options: dict, forces, config, timers, shifting=None):
+    def __init__(self, model, state, *, options: dict, forces, config, timers, shifting=None, graph: str = "off"):
         self.model = model
         self.shifting = shifting  # a `shifting.ParticleShifting` or None
-        self.max_speed = 0.0  # largest fluid speed of the current step [m/s] (forces_phase)
         self.options = dict(options)
         self.forces = list(forces)
         self.config = config
@@ -51,7 +61,7 @@ class SolverBase:
         self._boundary_grid_built = False
         n = model.fluid_count
         self.accel = wp.zeros(n, dtype=wp.vec3, device=dev)
-        self.stats = wp.zeros(3, dtype=float, device=dev)
+        self.stats = wp.zeros(3, dtype=float, device=dev)  # max|v| [m/s], non-finite, far-out counts (step_stats_kernel)
         self.ctx = None
         # particles may leave the domain by this much before the run is stopped as a blow-up
         ext = np.asarray(model.domain_hi) - np.asarray(model.domain_lo)
@@ -60,16 +70,39 @@ class SolverBase:
             margin[2] = 1e-3
         self.check_lo = wp.vec3(*(np.asarray(model.domain_lo) - margin))
         self.check_hi = wp.vec3(*(np.asarray(model.domain_hi) + margin))
-        self.dt = config.dt_max * 0.1
+        self.dt = config.dt_max * 0.1  # the last step's dt [s] (host copy of dt_array after each step)
+        self.max_speed = 0.0  # largest fluid speed at the start of the last step [m/s]
+        self.dt_array = wp.array([self.dt], dtype=wp.float64, device=dev)
+        self.dt_limit_array = wp.array([math.inf], dtype=wp.float64, device=dev)
+        self.solves = wp.zeros(4, dtype=wp.float64, device=dev)  # iterations and error of two solves (subclasses)
+        self.report = wp.zeros(8, dtype=wp.float64, device=dev)
+        self.gate_open = wp.ones(1, dtype=int, device=dev)
+        if graph not in GRAPH_MODES:
+            raise ValueError(f"graph must be one of {', '.join(GRAPH_MODES)}, not {graph!r}")
+        if graph == "auto":
+            if wp.get_device(dev).is_cuda:
+                graph = "on" if wp.is_conditional_graph_supported() else "off"  # CUDA 12.4+ for the solve loops
+            else:  # a CPU graph replays on one thread: only where the launches run as one range anyway (parallel.py)
+                graph = "on" if len(particle_ranges(n, dev)) == 1 else "off"
+        self.graph_mode = graph
+        self._graph = None
+        self._graph_key = None
+        self._capturing = False
+        self.graph_captures = 0  # how many times the step was captured (a new capture when arrays move)
 
     # --- shared passes -------------------------------------------------------------------------
     def update_neighbors(self, state) -> None:
         """Build this step's CSR lists and the SPH context every pass reads."""
+        self.search_neighbors(state)
+        self.compact_neighbors(state)
+
+    def search_neighbors(self, state) -> None:
+        """The host-sized half of the neighbour build (`NeighborList.search`) and the SPH context."""
         m = self.model
-        self.fluid_neighbors.build(state.position, state.position)
+        self.fluid_neighbors.search(state.position, state.position)
         if not self._boundary_grid_built and not m.moving:
             self.boundary_neighbors.mark_reachable_cells(m.boundary_position)  # static walls only
-        self.boundary_neighbors.build(state.position, m.boundary_position, rebuild_grid=m.moving or not self._boundary_grid_built)
+        self.boundary_neighbors.search(state.position, m.boundary_position, rebuild_grid=m.moving or not self._boundary_grid_built)
         self._boundary_grid_built = True
         fields = {"kp": m.kernel, "mass": m.particle_mass, "rest_density": m.rest_density, "dimension": m.dimension,
                   "boundary_position": m.boundary_position, "boundary_velocity": m.boundary_velocity,
@@ -84,55 +117,57 @@ class SolverBase:
             if getattr(self.ctx, name) is not value:
                 setattr(self.ctx, name, value)
 
-    def refresh_pairs(self, state) -> None:
+    def compact_neighbors(self, state) -> None:
+        """The device half of the neighbour build: CSR entries and pair data (`NeighborList.compact`)."""
+        self.fluid_neighbors.compact(state.position, state.position)
+        self.boundary_neighbors.compact(state.position, self.model.boundary_position)
+
+    def refresh_pairs(self, state, gate: wp.array | None = None) -> None:
         """After a small move of the fluid (a particle-shifting pass): this step's pairs' x_ij, gradW_ij,
         W_ij and the density at the current positions, keeping the pairs: valid for moves small against h
-        (a pair that comes within h is missed until the next neighbour search; its W is ~0)."""
-        launch_particles(refresh_pairs_density_kernel, self.model.fluid_count, [self.ctx, state.position], [state.density],
-                         device=self.model.device)
+        (a pair that comes within h is missed until the next neighbour search; its W is ~0). With a gate
+        (int array), only while gate[0] != 0."""
+        launch_particles(refresh_pairs_density_kernel, self.model.fluid_count,
+                         [self.ctx, state.position, self.gate_open if gate is None else gate], [state.density], device=self.model.device)
 
     def compute_density(self, state) -> None:
         launch_particles(density_kernel, self.model.fluid_count, [self.ctx, state.position], [state.density], device=self.model.device)
 
-    def non_pressure_accelerations(self, state, dt: float) -> wp.array:
-        """accel <- gravity + every force plug-in's contribution [m/s^2]; returns the shared array."""
+    def non_pressure_accelerations(self, state, dt: float | None = None) -> wp.array:
+        """accel <- gravity + every force plug-in's contribution [m/s^2] for this step's dt (`dt_array`)
+        or dt [s] when given; returns the shared array."""
         wp.launch(fill_gravity_kernel, dim=self.model.fluid_count, inputs=[self.accel, wp.vec3(*self.model.gravity)], device=self.model.device)
+        dt_array = self.dt_array if dt is None else as_dt_array(dt, self.model.device)
         for force in self.forces:
-            force.apply(self, state, self.accel, dt)
+            force.apply(self, state, self.accel, dt_array)
         return self.accel
 
-    def add_scaled(self, v: wp.array, a: wp.array, dt: float) -> None:
-        wp.launch(add_scaled_kernel, dim=v.shape[0], inputs=[v, a, float(dt)], device=self.model.device)
+    def add_scaled(self, v: wp.array, a: wp.array) -> None:
+        """v += dt a with this step's dt."""
+        wp.launch(add_scaled_kernel, dim=v.shape[0], inputs=[v, a, self.dt_array], device=self.model.device)
 
-    def advect(self, state, dt: float) -> None:
+    def advect(self, state) -> None:
         """x += dt v (wrapped on periodic axes), after particle shifting when it is on."""
         if self.shifting is not None:
-            self.shifting.apply(self, state, dt, self.max_speed)
-        wp.launch(advect_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, float(dt), wp.vec3(*self.model.domain_lo), wp.vec3(*self.model.period)], device=self.model.device)
+            self.shifting.apply(self, state)
+        wp.launch(advect_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, self.dt_array,
+                                                                     wp.vec3(*self.model.domain_lo), wp.vec3(*self.model.period)],
+                  device=self.model.device)
 
-    def velocity_stats(self, state) -> tuple[float, int, int]:
-        """(max |v| [m/s], non-finite particles, particles far outside the domain): one small read-back."""
+    def velocity_stats(self, state) -> None:
+        """stats <- (max |v| [m/s], non-finite particles, particles far outside the domain), on the device."""
         self.stats.zero_()
-        wp.launch(step_stats_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, self.check_lo, self.check_hi], outputs=[self.stats], device=self.model.device)
-        s = self.stats.numpy()
-        return float(s[0]), int(s[1]), int(s[2])
+        wp.launch(step_stats_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, self.check_lo, self.check_hi],
+                  outputs=[self.stats], device=self.model.device)
 
-    def time_step(self, max_speed: float, *, dt_limit: float = math.inf, signal_speed: float = 0.0) -> float:
-        """CFL step dt = cfl 2r / (max|v| + c) clamped to [dt_min, dt_max], the viscous limit and dt_limit."""
+    def time_step(self, *, signal_speed: float = 0.0) -> None:
+        """dt_array <- the CFL step cfl 2r / (max|v| + c) clamped to [dt_min, dt_max], the viscous limit and
+        dt_limit_array (`step_size_kernel`)."""
         cfg, m = self.config, self.model
-        speed = max_speed + signal_speed
-        dt = cfg.dt_max if speed <= 0.0 else cfg.cfl * m.spacing / speed
         nu = self.viscous_nu()
-        if nu > 0.0:
-            dt = min(dt, 0.06 * m.spacing**2 / nu)  # explicit viscosity next to no-slip walls: measured stable
-        dt = min(max(dt, cfg.dt_min), cfg.dt_max)
-        if dt_limit <= dt:
-            return dt_limit
-        if math.isfinite(dt_limit):
-            # land on the frame time in equal steps instead of a last sliver of a step: a very short
-            # step makes the pressure solves (and the pressure written for the frame) scale like 1/dt
-            dt = dt_limit / math.ceil(dt_limit / dt - 1e-9)
-        return dt
+        viscous = 0.06 * m.spacing**2 / nu if nu > 0.0 else cfg.dt_max  # explicit viscosity next to no-slip walls: measured stable
+        wp.launch(step_size_kernel, dim=1, inputs=[self.stats, self.dt_limit_array, cfg.cfl * m.spacing, float(signal_speed), viscous,
+                                                   cfg.dt_min, cfg.dt_max], outputs=[self.dt_array], device=m.device)
 
     def viscous_nu(self) -> float:
         """Largest kinematic viscosity-like coefficient of the force plug-ins [m^2/s] (explicit limit)."""
@@ -141,18 +176,84 @@ class SolverBase:
     def check(self, bad: int, outside: int) -> None:
         check_blow_up(bad, outside)
 
-    def forces_phase(self, state, dt_limit: float, *, signal_speed: float = 0.0) -> tuple[float, wp.array]:
-        """Blow-up checks, this step's dt (CFL on max|v| + signal_speed) and the non-pressure accelerations."""
+    def forces_phase(self, state, *, signal_speed: float = 0.0) -> wp.array:
+        """Blow-up checks, this step's dt (CFL on max|v| + signal_speed) and the non-pressure accelerations.
+        Run eagerly, the checks read the stats back at once; in a captured step they come with the report."""
         with self.timers.phase("forces"):
-            vmax, bad, outside = self.velocity_stats(state)
-            self.check(bad, outside)
-            self.max_speed = vmax
-            self.dt = dt = self.time_step(vmax, dt_limit=dt_limit, signal_speed=signal_speed)
-            return dt, self.non_pressure_accelerations(state, dt)
+            self.velocity_stats(state)
+            if not self._capturing:
+                s = self.stats.numpy()
+                self.check(int(s[1]), int(s[2]))
+            self.time_step(signal_speed=signal_speed)
+            return self.non_pressure_accelerations(state)
+
+    # --- the step ------------------------------------------------------------------------------
+    def advance(self, state) -> None:
+        """Everything after the neighbour search, with no host read (see the class docstring); ends with
+        `step_report_kernel` into `report`."""
+        raise NotImplementedError
 
     def step(self, state, *, dt_limit: float = math.inf) -> StepInfo:
         """Advance `state` by one adaptive step no longer than dt_limit [s]."""
-        raise NotImplementedError
+        with self.timers.phase("neighbors"):
+            self.search_neighbors(state)
+        self.dt_limit_array.fill_(float(dt_limit))
+        if self.graph_mode == "on":
+            self._advance_graph(state)
+        else:
+            self.advance(state)
+        return self._read_report()
+
+    def _fingerprint(self, state) -> tuple:
+        """What a captured step depends on besides array contents: the arrays' addresses and launch constants."""
+        def key(v):
+            return v.ptr if isinstance(v, wp.array) else v
+        parts = [key(a) for a in state.fields.values()]
+        parts += [key(a) for a in self.fluid_neighbors.arrays() + self.boundary_neighbors.arrays()]
+        parts += [key(getattr(self.ctx, name)) for name in ("boundary_position", "boundary_velocity", "boundary_psi")]
+        return tuple(parts)
+
+    def _advance_graph(self, state) -> None:
+        """Replay the captured step; capture it first (after one eager step that compiles the kernels and
+        allocates every buffer) or again when an array it reads was reallocated."""
+        key = self._fingerprint(state)
+        if self._graph is None or key != self._graph_key:
+            if self._graph_key != ("warm",) + key:  # first step, or arrays just moved: one eager step
+                self.advance(state)
+                self._graph, self._graph_key = None, ("warm",) + key
+                return
+            self._capturing = True
+            try:
+                with self.timers.paused(), serial_launches(), wp.ScopedCapture(device=self.model.device, force_module_load=False) as capture:
+                    self.advance(state)
+            finally:
+                self._capturing = False
+            self._graph, self._graph_key = capture.graph, key
+            self.graph_captures += 1
+        with self.timers.phase("step graph"):
+            wp.capture_launch(self._graph)
+
+    def _read_report(self) -> StepInfo:
+        r = self.report.numpy()
+        self.dt = float(r[0])
+        self.max_speed = float(r[1])
+        if self.graph_mode == "on":  # eager steps checked before their forces (forces_phase)
+            self.check(int(r[2]), int(r[3]))
+        return StepInfo(dt=self.dt, divergence_iterations=int(r[4]), pressure_iterations=int(r[6]), density_error=float(r[7]))
+
+    def solve_history(self) -> dict:
+        """What the next step takes from earlier ones besides the state (the solves' last dt), for checkpoints."""
+        return {}
+
+    def restore_history(self, dt: float, history: dict) -> None:
+        """Set the last step's dt [s] and `solve_history` (a resumed checkpoint)."""
+        self.dt = float(dt)
+        self.dt_array.assign(np.array([self.dt], dtype=np.float64))
+        self._graph = self._graph_key = None  # the captured step took the old history's branches
+
+    def write_report(self) -> None:
+        """report <- dt, the step's stats and the solves' iterations and errors (the last launch of `advance`)."""
+        wp.launch(step_report_kernel, dim=1, inputs=[self.dt_array, self.stats, self.solves], outputs=[self.report], device=self.model.device)
 
 
 def check_blow_up(bad: int, outside: int) -> None:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..sph import SPHContext, cubic_w, store_pair
+from ..sph import SPHContext, cubic_w, step_dt, store_pair
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -27,9 +27,13 @@ def density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), dens
 
 
 @wp.kernel
-def refresh_pairs_density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
+def refresh_pairs_density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), gate: wp.array(dtype=int),
+                                 density: wp.array(dtype=float)):
     """After a small move of the fluid, keeping this step's pairs: x_ij, gradW_ij, W_ij of every listed
-    fluid and boundary pair at the current positions, and rho_i (`density_sum`) from them."""
+    fluid and boundary pair at the current positions, and rho_i (`density_sum`) from them; nothing
+    while gate[0] = 0 (a device-side condition, so a captured step decides without the host)."""
+    if gate[0] == 0:
+        return
     i = first + wp.tid()
     xi = x[i]
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
@@ -40,17 +44,17 @@ def refresh_pairs_density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=
 
 
 @wp.kernel
-def add_scaled_kernel(v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float):
+def add_scaled_kernel(v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: wp.array(dtype=wp.float64)):
     """v <- v + dt a."""
     i = wp.tid()
-    v[i] = v[i] + dt * a[i]
+    v[i] = v[i] + step_dt(dt) * a[i]
 
 
 @wp.kernel
-def advect_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), dt: float, lo: wp.vec3, period: wp.vec3):
+def advect_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), dt: wp.array(dtype=wp.float64), lo: wp.vec3, period: wp.vec3):
     """x <- x + dt v, wrapped into [lo, lo + period) on periodic axes."""
     i = wp.tid()
-    p = x[i] + dt * v[i]
+    p = x[i] + step_dt(dt) * v[i]
     for a in range(3):
         if period[a] > 0.0:
             p[a] = lo[a] + wp.mod(wp.mod(p[a] - lo[a], period[a]) + period[a], period[a])
@@ -85,3 +89,37 @@ def density_error_kernel(density: wp.array(dtype=float), rest_density: float, st
     e = wp.max(density[i] - rest_density, 0.0) / rest_density
     wp.atomic_max(stats, 0, e)
     wp.atomic_add(stats, 1, e)
+
+
+@wp.kernel
+def step_size_kernel(stats: wp.array(dtype=float), dt_limit: wp.array(dtype=wp.float64), cfl_spacing: wp.float64,
+                     signal_speed: wp.float64, viscous_dt: wp.float64, dt_min: wp.float64, dt_max: wp.float64,
+                     dt: wp.array(dtype=wp.float64)):
+    """dt[0] = the CFL step cfl 2r / (max|v| + signal_speed) [s] (max|v| = stats[0]), at most the viscous
+    limit, clamped to [dt_min, dt_max], then at most dt_limit[0]; a finite dt_limit longer than the step is
+    split into equal steps (so a frame is reached without a last sliver of a step: a very short step makes
+    the pressure solves, and the pressure written for the frame, scale like 1/dt). float64 throughout."""
+    speed = wp.float64(stats[0]) + signal_speed
+    step = dt_max
+    if speed > wp.float64(0.0):
+        step = cfl_spacing / speed
+    step = wp.min(step, viscous_dt)
+    step = wp.min(wp.max(step, dt_min), dt_max)
+    limit = dt_limit[0]
+    if limit <= step:
+        step = limit
+    elif wp.isfinite(limit):
+        step = limit / wp.ceil(limit / step - wp.float64(1e-9))
+    dt[0] = step
+
+
+@wp.kernel
+def step_report_kernel(dt: wp.array(dtype=wp.float64), stats: wp.array(dtype=float), solves: wp.array(dtype=wp.float64),
+                       report: wp.array(dtype=wp.float64)):
+    """What the host reads after a step, in one copy: dt [s], max|v| [m/s], non-finite and far-out particle
+    counts (stats at the step's start), then the solver's iterations and errors (`solves`, 4 slots)."""
+    report[0] = dt[0]
+    for k in range(3):
+        report[1 + k] = wp.float64(stats[k])
+    for k in range(4):
+        report[4 + k] = solves[k]

@@ -7,14 +7,12 @@ kappa_i = residual_i * factor_i / dt^k and corrects v_i -= dt (sum_j m_j (kappa_
 """
 from __future__ import annotations
 
-import math
-
 import warp as wp
 
 from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles
 from ..params import Param
-from ..sph import SPHContext, cubic_w, density_rate
-from .base import SolverBase, StepInfo
+from ..sph import SPHContext, cubic_w, density_rate, step_dt
+from .base import SolverBase
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -66,8 +64,8 @@ def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: 
 
 @wp.kernel
 def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
-                          factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt: float, divergence: int,
-                          min_neighbors: int, warm_scale: float, tension: int, relaxation: float,
+                          factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt_array: wp.array(dtype=wp.float64), divergence: int,
+                          min_neighbors: int, warm: int, warm_scales: wp.array(dtype=wp.float64), tension: int, relaxation: float,
                           mean_reference: int, count: int, excess_sum: wp.array(dtype=float),
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
@@ -84,10 +82,15 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
     and a solve aimed at it runs to max_iterations every step and drains the flow's energy. (With
     walls the mean may drift as particles crowd a wall, so there rho0 stays the reference.)
     error_sum += |residual| as a fraction of rho0.
-    warm_scale > 0 (warm start): compressed particles restart from warm_scale x the previous stiffness
-    instead (as SPlisHSPlasH does), others from 0.
+    warm != 0 (warm start): compressed particles restart from warm_scale x the previous stiffness
+    instead (as SPlisHSPlasH does), others from 0; warm_scale = warm_scales[divergence] (`warm_scale_kernel`).
+    dt = dt_array[0] [s].
     """
     i = first + wp.tid()
+    dt = step_dt(dt_array)
+    warm_scale = float(0.0)
+    if warm != 0:
+        warm_scale = float(warm_scales[divergence])
     if warm_scale > 0.0 and tension != 0:  # the warm start re-applies the stiffness whatever the residual's sign
         kappa_step[i] = warm_scale * kappa[i]
         kappa[i] = 0.0
@@ -121,11 +124,12 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
 
 
 @wp.kernel
-def dfsph_correct_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), kappa_step: wp.array(dtype=float), dt: float,
-                         v: wp.array(dtype=wp.vec3), kappa: wp.array(dtype=float)):
+def dfsph_correct_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), kappa_step: wp.array(dtype=float),
+                         dt_array: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.vec3), kappa: wp.array(dtype=float)):
     """v_i -= dt (sum_j m_j (kappa_i + kappa_j) gradW_ij + sum_b psi_b kappa_i gradW_ib); kappa_i += the
     applied increment (so the warm start of the next step re-applies exactly what was applied)."""
     i = first + wp.tid()
+    dt = step_dt(dt_array)
     ki = kappa_step[i]
     dv = wp.vec3(0.0)
     for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
@@ -136,6 +140,53 @@ def dfsph_correct_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3)
         dv += (ctx.boundary_psi[b] * ki) * ctx.boundary_grad[n]
     v[i] = v[i] - dt * dv
     kappa[i] = kappa[i] + ki
+
+
+@wp.kernel
+def warm_scale_kernel(dt: wp.array(dtype=wp.float64), warm: wp.float64, slot: int, last_dt: wp.array(dtype=wp.float64),
+                      warm_scales: wp.array(dtype=wp.float64)):
+    """warm_scales[slot] = warm min(1, (dt_last / dt)^p), p = 1 for the divergence solve (slot 1), 2 for the
+    density solve (slot 0): kappa of the previous step = standing pressure + a correction of that step's
+    error sized for its dt (~ 1/dt^2 density, ~ 1/dt divergence). A longer step gets the correction
+    rescaled (SPlisHSPlasH's rule); a shorter one keeps the pressure (rescaling up would over-correct).
+    Then last_dt[slot] = dt."""
+    ratio = last_dt[slot] / dt[0]
+    if slot == 0:
+        ratio = ratio * ratio
+    warm_scales[slot] = warm * wp.min(wp.float64(1.0), ratio)
+    last_dt[slot] = dt[0]
+
+
+@wp.kernel
+def remember_dt_kernel(dt: wp.array(dtype=wp.float64), slot: int, last_dt: wp.array(dtype=wp.float64)):
+    """last_dt[slot] = dt (a cold-started solve)."""
+    last_dt[slot] = dt[0]
+
+
+@wp.kernel
+def solve_check_kernel(error_sum: wp.array(dtype=float), count: int, tolerance: wp.float64, min_iterations: int, max_iterations: int,
+                       iterations: wp.array(dtype=int), slot: int, solves: wp.array(dtype=wp.float64), more: wp.array(dtype=int)):
+    """The Jacobi loop's stopping test on the device: mean residual err = sum(error_sum) / count; more[0] = 0
+    once err <= tolerance after at least min_iterations corrections, or after max_iterations; the
+    iterations done and err go to solves[2 slot], solves[2 slot + 1] (slot 0 divergence, 1 density)."""
+    total = wp.float64(0.0)
+    for s in range(error_sum.shape[0]):  # one slot per particle range
+        total += wp.float64(error_sum[s])
+    err = total / wp.float64(wp.max(count, 1))
+    it = iterations[0]
+    more[0] = 1
+    if (err <= tolerance and it >= min_iterations) or it >= max_iterations:
+        more[0] = 0
+    solves[2 * slot] = wp.float64(it)
+    solves[2 * slot + 1] = err
+
+
+@wp.kernel
+def next_iteration_kernel(iterations: wp.array(dtype=int), error_sum: wp.array(dtype=float)):
+    """iterations += 1; error_sum <- 0 (every slot), before the next residual pass."""
+    iterations[0] = iterations[0] + 1
+    for s in range(error_sum.shape[0]):
+        error_sum[s] = 0.0
 
 
 @wp.kernel
@@ -164,69 +215,90 @@ class SolverDFSPH(SolverBase):
         self.excess_sum = wp.zeros(REDUCTION_SLOTS, dtype=float, device=dev)
         self.mean_reference = bool(self.options["tension"]) and model.boundary_count == 0 and all(p > 0.0 for p in model.period[: model.dimension])
         self.min_neighbors = 20 if model.dimension == 3 else 7
-        self._last_dt = {"density": None, "divergence": None}
+        self.last_dt = wp.zeros(2, dtype=wp.float64, device=dev)  # the previous solves' dt [s] (slot 0 density, 1 divergence)
+        self.warm_scales = wp.zeros(2, dtype=wp.float64, device=dev)
+        self.iterations = wp.zeros(1, dtype=int, device=dev)
+        self.more = wp.zeros(1, dtype=int, device=dev)
+        self._solved = {False: False, True: False}  # whether a solve ran before (warm start from its kappa)
 
-    def _launches(self, state, kappa, dt: float, divergence: bool, warm_scale: float):
+    def solve_history(self) -> dict:
+        """{"density": dt, "divergence": dt} of the solves that ran (their warm starts rescale by it)."""
+        last = self.last_dt.numpy()
+        return {which: (float(last[slot]) if self._solved[bool(slot)] else None) for which, slot in (("density", 0), ("divergence", 1))}
+
+    def restore_history(self, dt: float, history: dict) -> None:
+        super().restore_history(dt, history)
+        last = self.last_dt.numpy()
+        for which, slot in (("density", 0), ("divergence", 1)):
+            value = history.get(which)
+            self._solved[bool(slot)] = value is not None
+            if value is not None:
+                last[slot] = float(value)
+        self.last_dt.assign(last)
+
+    def _launches(self, state, kappa, divergence: bool, warm: bool):
         """The solve's residual and correction launches, recorded once and replayed every iteration."""
         m = self.model
         residual = ParticleLaunch(dfsph_residual_kernel, m.fluid_count,
                                   [self.ctx, state.position, state.velocity, state.density, self.factor, self.neighbor_count,
-                                   float(dt), int(divergence), self.min_neighbors, float(warm_scale),
+                                   self.dt_array, int(divergence), self.min_neighbors, int(warm), self.warm_scales,
                                    int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
                                    m.fluid_count, self.excess_sum],
                                   [self.kappa_step, kappa, self.error_sum], device=m.device, per_range=("error_sum",))
-        correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [self.ctx, state.position, self.kappa_step, float(dt)],
+        correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [self.ctx, state.position, self.kappa_step, self.dt_array],
                                  [state.velocity, kappa], device=m.device)
         return residual, correct
 
-    def _solve(self, state, kappa: wp.array, dt: float, *, divergence: bool, tolerance: float, warm: float,
-               min_iterations: int) -> tuple[int, float]:
-        """Jacobi iterations until the mean residual is below tolerance; returns (iterations, error)."""
-        opt = self.options
-        which = "divergence" if divergence else "density"
-        last, self._last_dt[which] = self._last_dt[which], dt
-        if opt["warm_start"] and warm > 0.0 and last is not None:
-            # kappa of the previous step = standing pressure + a correction of that step's error sized for
-            # its dt (~ 1/dt^2 density, ~ 1/dt divergence). A longer step gets the correction rescaled
-            # (SPlisHSPlasH's rule); a shorter one keeps the pressure (rescaling up would over-correct)
-            scale = warm * min(1.0, (last / dt) ** (1 if divergence else 2))
-            residual, correct = self._launches(state, kappa, dt, divergence, scale)
+    def _solve(self, state, kappa: wp.array, *, divergence: bool, tolerance: float, warm: float, min_iterations: int) -> None:
+        """Jacobi iterations at this step's dt until the mean residual is below tolerance (`solve_check_kernel`
+        decides on the device; `wp.capture_while` loops); iterations and error land in `solves`."""
+        opt, dev = self.options, self.model.device
+        slot = int(divergence)
+        if opt["warm_start"] and warm > 0.0 and self._solved[divergence]:
+            wp.launch(warm_scale_kernel, dim=1, inputs=[self.dt_array, float(warm), slot], outputs=[self.last_dt, self.warm_scales], device=dev)
+            residual, correct = self._launches(state, kappa, divergence, warm=True)
             residual.launch()
             correct.launch()
-            residual.set_param("warm_scale", 0.0)
+            residual.set_param("warm", 0)
         else:
             kappa.zero_()
-            residual, correct = self._launches(state, kappa, dt, divergence, 0.0)
-        it = 0
-        while True:
-            self.error_sum.zero_()
-            residual.launch()
-            err = float(self.error_sum.numpy().sum()) / max(self.model.fluid_count, 1)
-            if (err <= tolerance and it >= min_iterations) or it >= opt["max_iterations"]:
-                return it, err
-            correct.launch()
-            it += 1
+            wp.launch(remember_dt_kernel, dim=1, inputs=[self.dt_array, slot], outputs=[self.last_dt], device=dev)
+            residual, correct = self._launches(state, kappa, divergence, warm=False)
+        self._solved[divergence] = True
+        check = (solve_check_kernel, [self.error_sum, self.model.fluid_count, float(tolerance), int(min_iterations),
+                                      int(opt["max_iterations"]), self.iterations, 1 - slot, self.solves, self.more])
 
-    def step(self, state, *, dt_limit: float = math.inf) -> StepInfo:
+        def iteration():
+            correct.launch()
+            wp.launch(next_iteration_kernel, dim=1, inputs=[self.iterations, self.error_sum], device=dev)
+            residual.launch()
+            wp.launch(check[0], dim=1, inputs=check[1], device=dev)
+
+        self.iterations.zero_()
+        self.error_sum.zero_()
+        residual.launch()
+        wp.launch(check[0], dim=1, inputs=check[1], device=dev)
+        wp.capture_while(self.more, iteration)
+
+    def advance(self, state) -> None:
         m, opt, t = self.model, self.options, self.timers
         n, dev = m.fluid_count, m.device
         with t.phase("neighbors"):
-            self.update_neighbors(state)
+            self.compact_neighbors(state)
         with t.phase("pressure"):
             self.excess_sum.zero_()
             launch_particles(dfsph_density_factor_kernel, n, [self.ctx, int(self.mean_reference)],
                              [state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
-            div_it = 0
-            if opt["divergence_solve"]:
-                div_it, _ = self._solve(state, state.kappa_divergence, self.dt, divergence=True, tolerance=opt["max_divergence_error"], warm=0.5,
-                                        min_iterations=opt["min_divergence_iterations"])
-        dt, accel = self.forces_phase(state, dt_limit)
+            if opt["divergence_solve"]:  # at the previous step's dt
+                self._solve(state, state.kappa_divergence, divergence=True, tolerance=opt["max_divergence_error"], warm=0.5,
+                            min_iterations=opt["min_divergence_iterations"])
+        accel = self.forces_phase(state)
         with t.phase("forces"):
-            self.add_scaled(state.velocity, accel, dt)
+            self.add_scaled(state.velocity, accel)
         with t.phase("pressure"):
-            it, err = self._solve(state, state.kappa, dt, divergence=False, tolerance=opt["max_density_error"], warm=0.5,
-                                   min_iterations=opt["min_iterations"])
+            self._solve(state, state.kappa, divergence=False, tolerance=opt["max_density_error"], warm=0.5,
+                        min_iterations=opt["min_iterations"])
             wp.launch(pressure_from_kappa_kernel, dim=n, inputs=[state.kappa, state.kappa_divergence, state.density], outputs=[state.pressure], device=dev)
         with t.phase("integrate"):
-            self.advect(state, dt)
-        return StepInfo(dt=dt, pressure_iterations=it, divergence_iterations=div_it, density_error=err)
+            self.advect(state)
+        self.write_report()

@@ -9,7 +9,7 @@ import warp as wp
 from ..parallel import launch_particles
 from ..params import Param
 from ..sph import SPHContext
-from .base import SolverBase, StepInfo
+from .base import SolverBase
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -67,19 +67,19 @@ class SolverWCSPH(SolverBase):
         self.speed_of_sound = c
         self.stiffness = model.rest_density * c * c / float(opt["exponent"])
 
-    def step(self, state, *, dt_limit: float = math.inf) -> StepInfo:
+    def advance(self, state) -> None:
         m, opt, t = self.model, self.options, self.timers
         n, dev = m.fluid_count, m.device
         with t.phase("neighbors"):
-            self.update_neighbors(state)
+            self.compact_neighbors(state)
         with t.phase("pressure"):
             self.compute_density(state)
             wp.launch(tait_pressure_kernel, dim=n, inputs=[state.density, m.rest_density, self.stiffness, float(opt["exponent"]),
                                                            int(opt["clamp_negative_pressure"])], outputs=[state.pressure], device=dev)
-        dt, accel = self.forces_phase(state, dt_limit, signal_speed=self.speed_of_sound)
+        accel = self.forces_phase(state, signal_speed=self.speed_of_sound)
         with t.phase("pressure"):
             launch_particles(pressure_accel_kernel, n, [self.ctx, state.position, state.density, state.pressure], [accel], device=dev)
         with t.phase("integrate"):
-            self.add_scaled(state.velocity, accel, dt)
-            self.advect(state, dt)
-        return StepInfo(dt=dt)
+            self.add_scaled(state.velocity, accel)
+            self.advect(state)
+        self.write_report()

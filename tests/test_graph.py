@@ -1,0 +1,133 @@
+"""A captured step (solvers/base.py, `graph="on"`) replays the same kernels on the same data as the
+eager step, with every decision (dt, the solves' stopping tests, the shifting passes) taken by kernels
+on the device: its state must equal the eager run's bit for bit, and its step reports (dt, iterations,
+errors) exactly. On the CPU the graph is Warp's recorded CPU graph, so this runs without a GPU; on
+`cuda:N` the same capture makes a CUDA graph."""
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+import warpsph
+import warpsph.cli
+from warpsph.errors import SimulationError, WarpsphError
+from warpsph.scene import apply_overrides, parse_scene
+
+CASES = {
+    # the 2D cavity at 25 x 25: DFSPH with tension and warm starts, the consistent viscosity, a moving
+    # lid, shifting in several passes per step (A = 6 at dt 5 ms: 2..5 passes, measured)
+    "cavity-shifting": ("lid_driven_cavity_2d", ["simulation.particle_radius=0.02", "simulation.dt_max=0.005", "fluid.shifting=6"]),
+    # 3D dam break, DFSPH with the micropolar model (spin update, copies inside the step)
+    "micropolar": ("dam_break", ["simulation.particle_radius=0.1", 'fluid.vorticity="micropolar"', "fluid.xsph=0.1"]),
+    # WCSPH with vorticity confinement (the speed of sound in the CFL step)
+    "confinement-wcsph": ("dam_break", ["simulation.particle_radius=0.1", 'fluid.vorticity="confinement"', 'solver.name="wcsph"']),
+    # a kinematic obstacle: boundary particles moved and their grid rebuilt every step, outside the graph
+    "moving-obstacle": ("rotating_paddle", ["simulation.particle_radius=0.05"]),
+}
+
+
+def make(case, graph):
+    name, overrides = CASES[case]
+    path = warpsph.cli.shipped_scenes()[name]
+    if 'solver.name="wcsph"' in overrides:  # the scene's [solver] table holds DFSPH options
+        data = tomllib.loads(path.read_text())
+        data["solver"] = {"name": "wcsph"}
+        scene = parse_scene(apply_overrides(data, [o for o in overrides if not o.startswith("solver.")], path), path)
+    else:
+        scene = warpsph.load_scene(path, overrides=overrides)
+    return warpsph.Simulation(scene, graph=graph)
+
+
+def steps(sim, count, fps=60.0):
+    """`count` steps that land on frame times as `Simulation.run` does (dt_limit = time to the next frame)."""
+    infos = []
+    for _ in range(count):
+        target = (math.floor(sim.time * fps + 1e-9) + 1) / fps
+        infos.append(sim.step(dt_limit=target - sim.time))
+    return infos
+
+
+def assert_same_state(a, b):
+    fa, fb = a.fluid_numpy(refresh=False), b.fluid_numpy(refresh=False)
+    for key in ("position", "velocity", "density", "pressure", "angular_velocity"):
+        if key in fa:
+            np.testing.assert_array_equal(fb[key], fa[key], err_msg=key)
+    assert a.time == b.time and a.step_count == b.step_count
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_captured_step_gives_the_eager_step(case):
+    """20 steps eager and 20 steps with the step captured once (after one eager warm-up step) and
+    replayed: the same state bit for bit and the same dt, iterations and errors every step."""
+    eager, graph = make(case, "off"), make(case, "on")
+    infos_eager, infos_graph = steps(eager, 20), steps(graph, 20)
+    assert infos_graph == infos_eager
+    assert_same_state(eager, graph)
+    assert eager.solver.graph_captures == 0 and graph.solver.graph_captures >= 1
+    if case == "cavity-shifting":
+        assert graph.solver.shifting.last_plan()[0] >= 2  # the device-side pass loop ran several passes
+
+
+def test_a_reallocated_neighbour_list_is_captured_again():
+    """Neighbour lists that outgrow their stride are reallocated (new addresses): the captured step
+    must notice (its fingerprint changes), run one eager step and capture again, and still give the
+    eager run's state bit for bit."""
+    eager, graph = make("micropolar", "off"), make("micropolar", "on")
+    for sim in (eager, graph):
+        sim.solver.fluid_neighbors.stride = 4  # far too small: the first search grows it
+    steps(eager, 3), steps(graph, 3)
+    captures = graph.solver.graph_captures
+    for sim in (eager, graph):  # shrink it again mid-run: the next search grows it anew
+        sim.solver.fluid_neighbors.stride = 4
+        sim.solver.fluid_neighbors.scratch = None
+    steps(eager, 5), steps(graph, 5)
+    assert graph.solver.graph_captures > captures
+    assert_same_state(eager, graph)
+
+
+def test_run_checkpoint_and_reorder_with_the_graph(tmp_path):
+    """Simulation.run with frames (cell reordering every 10 steps permutes the state in place, so the
+    capture stays valid), a checkpoint saved mid-run and resumed into a fresh captured simulation: all
+    equal the eager run bit for bit, and the step is captured once per simulation."""
+    eager, graph = make("cavity-shifting", "off"), make("cavity-shifting", "on")
+    assert graph.config.reorder_interval > 0
+    for sim in (eager, graph):
+        sim.run(end_time=0.2)
+    assert graph.solver.graph_captures == 1
+    assert_same_state(eager, graph)
+    graph.save_checkpoint(tmp_path / "c.npz")
+    resumed = make("cavity-shifting", "on")
+    resumed.load_checkpoint(tmp_path / "c.npz")
+    for sim in (eager, resumed):
+        sim.run(end_time=0.3)
+    assert_same_state(eager, resumed)
+
+
+def test_a_blow_up_inside_a_captured_step_stops_the_run():
+    """The blow-up checks of a captured step come back with its report: WCSPH far too stiff for its
+    step (c = 1 m/s, dt_max = 0.05 s) stops with a SimulationError naming the step and time."""
+    path = warpsph.cli.shipped_scenes()["dam_break"]
+    data = tomllib.loads(path.read_text())
+    data["solver"] = {"name": "wcsph", "speed_of_sound": 1.0, "clamp_negative_pressure": False}
+    data = apply_overrides(data, ["simulation.particle_radius=0.1", "simulation.dt_max=0.05", "simulation.cfl=1.0"], path)
+    sim = warpsph.Simulation(parse_scene(data, path), graph="on")
+    with pytest.raises(SimulationError) as info:
+        sim.run(end_time=5.0)
+    assert sim.solver.graph_captures == 1
+    assert info.value.step is not None and math.isfinite(info.value.time)
+
+
+def test_graph_modes(monkeypatch):
+    """auto on the CPU: on where the launches run as one range anyway, off where they are split over
+    several cores (a one-thread replay would be slower); an unknown mode is a one-line error."""
+    import warpsph.parallel as parallel
+
+    assert make("micropolar", "auto").solver.graph_mode == "on"
+    monkeypatch.setenv("WARPSPH_CPU_THREADS", "2")
+    monkeypatch.setattr(parallel, "MIN_PARALLEL_PARTICLES", 1)
+    assert make("micropolar", "auto").solver.graph_mode == "off"
+    monkeypatch.setenv("WARPSPH_CPU_THREADS", "1")
+    assert make("micropolar", "auto").solver.graph_mode == "on"
+    with pytest.raises(WarpsphError, match="--graph"):
+        make("micropolar", "sometimes")
