@@ -86,6 +86,25 @@ def test_a_reallocated_neighbour_list_is_captured_again():
     assert_same_state(eager, graph)
 
 
+def test_a_neighbour_list_that_overflows_inside_the_graph_redoes_the_step():
+    """The captured search runs at the lists' sizes of the capture. Squeezing the fluid to 0.7 x its
+    extent mid-run (about 3 x the neighbours per particle, beyond the scratch stride) makes it overflow:
+    the captured step must skip its advance, redo the step eagerly (growing the lists) and capture
+    again, giving the eager run's state bit for bit."""
+    eager, graph = make("micropolar", "off"), make("micropolar", "on")
+    steps(eager, 4), steps(graph, 4)
+    assert graph.solver.graph_captures == 1 and graph.solver.graph_overflows == 0
+    stride = graph.solver.fluid_neighbors.stride
+    for sim in (eager, graph):
+        x = sim.fluid_numpy()["position"]
+        c = x.mean(axis=0)
+        sim.set_fluid_numpy(position=c + 0.7 * (x - c))
+    steps(eager, 6), steps(graph, 6)
+    assert graph.solver.graph_overflows == 1 and graph.solver.fluid_neighbors.stride > stride
+    assert graph.solver.graph_captures == 2
+    assert_same_state(eager, graph)
+
+
 def test_run_checkpoint_and_reorder_with_the_graph(tmp_path):
     """Simulation.run with frames (cell reordering every 10 steps permutes the state in place, so the
     capture stays valid), a checkpoint saved mid-run and resumed into a fresh captured simulation: all

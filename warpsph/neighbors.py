@@ -82,6 +82,20 @@ def query_neighbors(first: int, grid: wp.uint64, query: wp.array(dtype=wp.vec3),
 
 
 @wp.kernel
+def neighbor_capacity_kernel(largest: wp.array(dtype=int), offsets: wp.array(dtype=int), n: int, stride: int, capacity: int, slot: int,
+                             ok: wp.array(dtype=int), overflow: wp.array(dtype=wp.float64)):
+    """In a captured search: when a particle has more neighbours than the scratch stride or the list more
+    pairs than the pair arrays hold, ok[0] = 0 and overflow[slot] = 1 (the step is skipped and redone
+    eagerly with larger lists)."""
+    big = int(0)
+    for s in range(largest.shape[0]):  # one slot per particle range
+        big = wp.max(big, largest[s])
+    if big > stride or offsets[n] > capacity:
+        ok[0] = 0
+        overflow[slot] = wp.float64(1.0)
+
+
+@wp.kernel
 def compact_neighbors(first: int, query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3), scratch: wp.array(dtype=int),
                       counts: wp.array(dtype=int), offsets: wp.array(dtype=int), stride: int, kp: KernelParams,
                       indices: wp.array(dtype=int), pair_x: wp.array(dtype=wp.vec3), pair_grad: wp.array(dtype=wp.vec3),
@@ -195,6 +209,23 @@ class NeighborList:
             self.scratch = None
         if self.indices.shape[0] < self.total:
             self._allocate_pairs(int(self.total * 1.25) + 16)
+
+    def search_on_device(self, query: wp.array, points: wp.array, *, rebuild_grid: bool, ok: wp.array, overflow: wp.array,
+                         slot: int) -> None:
+        """`search` with the current stride and pair capacity and no host read (capturable): a list that
+        does not fit sets ok[0] = 0 and overflow[slot] = 1 (`neighbor_capacity_kernel`) instead of growing."""
+        if self._empty:
+            return
+        n = query.shape[0]
+        if rebuild_grid:
+            self.grid.build(points, self.cell)
+        self.largest.zero_()
+        launch_particles(query_neighbors, n, [self.grid.id, query, points, self.lo, self.hi, self.period, self.h,
+                                              self.exclude_self, self.stride, self.near, self.near_dims],
+                         [self.scratch, self.counts, self.largest], device=self.device, per_range=("largest",))
+        wp.utils.array_scan(self.counts[:n], self.offsets[1:], inclusive=True)
+        wp.launch(neighbor_capacity_kernel, dim=1, inputs=[self.largest, self.offsets, n, self.stride, self.indices.shape[0], int(slot)],
+                  outputs=[ok, overflow], device=self.device)
 
     def compact(self, query: wp.array, points: wp.array) -> None:
         """Second half of `build`: scratch -> CSR with the pair data (device only; capturable)."""

@@ -11,7 +11,7 @@ from ..errors import SimulationError
 from ..neighbors import NeighborList
 from ..parallel import launch_particles, particle_ranges, serial_launches
 from ..sph import SPHContext, as_dt_array
-from .common import (add_scaled_kernel, advect_kernel, density_kernel, fill_gravity_kernel, refresh_pairs_density_kernel, step_report_kernel,
+from .common import (add_scaled_kernel, begin_step_kernel, advect_kernel, density_kernel, fill_gravity_kernel, refresh_pairs_density_kernel, step_report_kernel,
                      step_size_kernel, step_stats_kernel)
 
 
@@ -25,6 +25,7 @@ class StepInfo:
     density_error: float = 0.0
 
 
+REPORT_OVERFLOW = 8  # report slot: 1 when a captured neighbour search overflowed its lists (the step was skipped)
 GRAPH_MODES = ("auto", "on", "off")  # Simulation(graph=...): capture the step into a graph and replay it
 
 
@@ -37,10 +38,11 @@ class SolverBase:
 
     A step keeps its decisions on the device: dt (`dt_array`, float64), the solves' stopping tests and
     the shifting passes are written by kernels and steer the loops through `wp.capture_while`, so
-    `advance` issues no host read and can be captured once into a graph (a CUDA graph on `cuda:N`,
-    Warp's recorded CPU graph on `cpu`) and replayed every step (`graph="on"`). The neighbour search
-    before it reads two counts back per list (to size the lists) and stays outside the graph; after
-    the step one small report (dt, max|v|, blow-up counts, iterations, errors) is read.
+    `advance` issues no host read. With `graph="on"` the whole step is captured once into a graph (a
+    CUDA graph on `cuda:N`, Warp's recorded CPU graph on `cpu`) and replayed every step: the neighbour
+    search at the lists' current sizes, then `advance` unless a list overflowed (`wp.capture_if`);
+    after the step one small report (dt, max|v|, blow-up counts, iterations, errors, overflow) is
+    read, and an overflowed step is redone eagerly, where the search grows the lists.
     """
 
     name = "base"
@@ -75,7 +77,8 @@ class SolverBase:
         self.dt_array = wp.array([self.dt], dtype=wp.float64, device=dev)
         self.dt_limit_array = wp.array([math.inf], dtype=wp.float64, device=dev)
         self.solves = wp.zeros(4, dtype=wp.float64, device=dev)  # iterations and error of two solves (subclasses)
-        self.report = wp.zeros(8, dtype=wp.float64, device=dev)
+        self.report = wp.zeros(REPORT_OVERFLOW + 1, dtype=wp.float64, device=dev)
+        self.search_ok = wp.ones(1, dtype=int, device=dev)
         self.gate_open = wp.ones(1, dtype=int, device=dev)
         if graph not in GRAPH_MODES:
             raise ValueError(f"graph must be one of {', '.join(GRAPH_MODES)}, not {graph!r}")
@@ -89,6 +92,7 @@ class SolverBase:
         self._graph_key = None
         self._capturing = False
         self.graph_captures = 0  # how many times the step was captured (a new capture when arrays move)
+        self.graph_overflows = 0  # captured steps skipped and redone eagerly because a neighbour list overflowed
 
     # --- shared passes -------------------------------------------------------------------------
     def update_neighbors(self, state) -> None:
@@ -195,14 +199,28 @@ class SolverBase:
 
     def step(self, state, *, dt_limit: float = math.inf) -> StepInfo:
         """Advance `state` by one adaptive step no longer than dt_limit [s]."""
+        self.dt_limit_array.fill_(float(dt_limit))
+        if self.graph_mode != "on":
+            self._eager_step(state)
+            return self._read_report()
+        key = self._fingerprint(state)
+        if self._graph is None or key != self._graph_key:
+            if self._graph_key != ("warm",) + key:  # first step, or arrays just moved: one eager step
+                self._eager_step(state)
+                self._graph, self._graph_key = None, ("warm",) + self._fingerprint(state)
+                return self._read_report()
+            self._capture(state)
+        with self.timers.phase("step graph"):
+            wp.capture_launch(self._graph)
+        if self.report.numpy()[REPORT_OVERFLOW] != 0.0:  # a neighbour list outgrew its arrays: nothing was stepped
+            self.graph_overflows += 1
+            self._eager_step(state)  # grows the lists (new addresses: captured again two steps on)
+        return self._read_report()
+
+    def _eager_step(self, state) -> None:
         with self.timers.phase("neighbors"):
             self.search_neighbors(state)
-        self.dt_limit_array.fill_(float(dt_limit))
-        if self.graph_mode == "on":
-            self._advance_graph(state)
-        else:
-            self.advance(state)
-        return self._read_report()
+        self.advance(state)
 
     def _fingerprint(self, state) -> tuple:
         """What a captured step depends on besides array contents: the arrays' addresses and launch constants."""
@@ -210,28 +228,31 @@ class SolverBase:
             return v.ptr if isinstance(v, wp.array) else v
         parts = [key(a) for a in state.fields.values()]
         parts += [key(a) for a in self.fluid_neighbors.arrays() + self.boundary_neighbors.arrays()]
-        parts += [key(getattr(self.ctx, name)) for name in ("boundary_position", "boundary_velocity", "boundary_psi")]
+        m = self.model
+        parts += [key(a) for a in (m.boundary_position, m.boundary_velocity, m.boundary_psi, self.ctx is None)]
         return tuple(parts)
 
-    def _advance_graph(self, state) -> None:
-        """Replay the captured step; capture it first (after one eager step that compiles the kernels and
-        allocates every buffer) or again when an array it reads was reallocated."""
-        key = self._fingerprint(state)
-        if self._graph is None or key != self._graph_key:
-            if self._graph_key != ("warm",) + key:  # first step, or arrays just moved: one eager step
-                self.advance(state)
-                self._graph, self._graph_key = None, ("warm",) + key
-                return
-            self._capturing = True
-            try:
-                with self.timers.paused(), serial_launches(), wp.ScopedCapture(device=self.model.device, force_module_load=False) as capture:
-                    self.advance(state)
-            finally:
-                self._capturing = False
-            self._graph, self._graph_key = capture.graph, key
-            self.graph_captures += 1
-        with self.timers.phase("step graph"):
-            wp.capture_launch(self._graph)
+    def _capture(self, state) -> None:
+        """Capture the whole step (after an eager step that compiled the kernels and sized every buffer):
+        the neighbour search at the current list sizes, then, unless a list overflowed (`ok`), `advance`."""
+        m = self.model
+
+        def step_body():
+            wp.launch(begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
+            self.fluid_neighbors.search_on_device(state.position, state.position, rebuild_grid=True, ok=self.search_ok,
+                                                  overflow=self.report, slot=REPORT_OVERFLOW)
+            self.boundary_neighbors.search_on_device(state.position, m.boundary_position, rebuild_grid=m.moving, ok=self.search_ok,
+                                                     overflow=self.report, slot=REPORT_OVERFLOW)
+            wp.capture_if(self.search_ok, lambda: self.advance(state))
+
+        self._capturing = True
+        try:
+            with self.timers.paused(), serial_launches(), wp.ScopedCapture(device=m.device, force_module_load=False) as capture:
+                step_body()
+        finally:
+            self._capturing = False
+        self._graph, self._graph_key = capture.graph, self._fingerprint(state)
+        self.graph_captures += 1
 
     def _read_report(self) -> StepInfo:
         r = self.report.numpy()

@@ -114,6 +114,14 @@ def step_size_kernel(stats: wp.array(dtype=float), dt_limit: wp.array(dtype=wp.f
 
 
 @wp.kernel
+def begin_step_kernel(ok: wp.array(dtype=int), report: wp.array(dtype=wp.float64)):
+    """A captured step's first launch: ok = 1 and report's overflow slot (its last) = 0 until a neighbour
+    search finds its lists too small."""
+    ok[0] = 1
+    report[report.shape[0] - 1] = wp.float64(0.0)
+
+
+@wp.kernel
 def step_report_kernel(dt: wp.array(dtype=wp.float64), stats: wp.array(dtype=float), solves: wp.array(dtype=wp.float64),
                        report: wp.array(dtype=wp.float64)):
     """What the host reads after a step, in one copy: dt [s], max|v| [m/s], non-finite and far-out particle
