@@ -150,3 +150,21 @@ def test_graph_modes(monkeypatch):
     assert make("micropolar", "auto").solver.graph_mode == "on"
     with pytest.raises(WarpsphError, match="--graph"):
         make("micropolar", "sometimes")
+
+
+def test_a_capture_that_fails_falls_back_to_eager_steps(monkeypatch):
+    """Where Warp or the driver cannot capture the step (say, no conditional graph nodes), the run
+    warns and goes on without a graph, with the eager run's results (a capture runs nothing)."""
+    import warp as wp
+
+    class NoCapture(wp.ScopedCapture):
+        def __enter__(self):
+            raise RuntimeError("conditional graph nodes are not supported here")
+
+    eager, graph = make("micropolar", "off"), make("micropolar", "on")
+    monkeypatch.setattr(wp, "ScopedCapture", NoCapture)
+    with pytest.warns(RuntimeWarning, match="graph capture of the step failed"):
+        infos = steps(graph, 6)
+    assert infos == steps(eager, 6)
+    assert graph.solver.graph_mode == "off" and graph.solver.graph_captures == 0
+    assert_same_state(eager, graph)

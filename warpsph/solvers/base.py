@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -209,7 +210,9 @@ class SolverBase:
                 self._eager_step(state)
                 self._graph, self._graph_key = None, ("warm",) + self._fingerprint(state)
                 return self._read_report()
-            self._capture(state)
+            if not self._capture(state):  # this Warp / driver cannot capture it: eager from now on
+                self._eager_step(state)
+                return self._read_report()
         with self.timers.phase("step graph"):
             wp.capture_launch(self._graph)
         if self.report.numpy()[REPORT_OVERFLOW] != 0.0:  # a neighbour list outgrew its arrays: nothing was stepped
@@ -232,7 +235,7 @@ class SolverBase:
         parts += [key(a) for a in (m.boundary_position, m.boundary_velocity, m.boundary_psi, self.ctx is None)]
         return tuple(parts)
 
-    def _capture(self, state) -> None:
+    def _capture(self, state) -> bool:
         """Capture the whole step (after an eager step that compiled the kernels and sized every buffer):
         the neighbour search at the current list sizes, then, unless a list overflowed (`ok`), `advance`."""
         m = self.model
@@ -249,10 +252,17 @@ class SolverBase:
         try:
             with self.timers.paused(), serial_launches(), wp.ScopedCapture(device=m.device, force_module_load=False) as capture:
                 step_body()
+        except Exception as e:  # e.g. nested conditional nodes on an older driver; a capture runs nothing, so nothing changed
+            warnings.warn(f"graph capture of the step failed on {m.device} ({type(e).__name__}: {e}); stepping without a graph",
+                          RuntimeWarning, stacklevel=3)
+            self.graph_mode = "off"
+            self._graph = self._graph_key = None
+            return False
         finally:
             self._capturing = False
         self._graph, self._graph_key = capture.graph, self._fingerprint(state)
         self.graph_captures += 1
+        return True
 
     def _read_report(self) -> StepInfo:
         r = self.report.numpy()
