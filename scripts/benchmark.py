@@ -74,7 +74,7 @@ def main() -> int:
     ap.add_argument("--end-time", type=float, default=1.0, help="simulated seconds per run")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--graph", choices=["auto", "on", "off"], nargs="+", default=["auto"],
-                    help="step graph capture (auto: on a GPU only); several values time each")
+                    help="step graph capture (auto: on a GPU and for CPU scenes that run on one thread); several values time each")
     ap.add_argument("--vorticity", choices=["none", "confinement", "micropolar"], nargs="+", default=["none"])
     ap.add_argument("--scene", default="dam_break", help="shipped scene to time (dam_break, dam_break_obstacle, ...)")
     ap.add_argument("--sampling", action="store_true", help="also time the obstacle surface sampling of the shipped scenes (uncached)")

@@ -22,7 +22,7 @@ CASES = {
     "micropolar": ("dam_break", ["simulation.particle_radius=0.1", 'fluid.vorticity="micropolar"', "fluid.xsph=0.1"]),
     # WCSPH with vorticity confinement (the speed of sound in the CFL step)
     "confinement-wcsph": ("dam_break", ["simulation.particle_radius=0.1", 'fluid.vorticity="confinement"', 'solver.name="wcsph"']),
-    # a kinematic obstacle: boundary particles moved and their grid rebuilt every step, outside the graph
+    # a kinematic obstacle: boundary particles moved (poses from the host) and their grid rebuilt before every replay
     "moving-obstacle": ("rotating_paddle", ["simulation.particle_radius=0.05"]),
 }
 
@@ -168,3 +168,27 @@ def test_a_capture_that_fails_falls_back_to_eager_steps(monkeypatch):
     assert infos == steps(eager, 6)
     assert graph.solver.graph_mode == "off" and graph.solver.graph_captures == 0
     assert_same_state(eager, graph)
+
+
+@pytest.mark.parametrize("case", ["cavity-shifting", "micropolar", "moving-obstacle"])
+def test_nothing_is_allocated_while_the_step_is_captured(case, monkeypatch):
+    """A CUDA graph's loop bodies may not allocate, so every buffer must exist before the capture: the
+    cavity starts at rest, so its first (eager) step shifts in no pass and the shifting's wall buffers
+    must be reserved outside the pass loop. Every Python-side Warp allocation is recorded here while the
+    step is being captured (CPU captures would allow them, so this test is what stands for CUDA)."""
+    import warp as wp
+
+    sim = make(case, "on")
+    during = []
+    for name in ("zeros", "empty", "zeros_like", "empty_like", "clone", "ones", "full"):  # (wp.array is a class: kept)
+        original = getattr(wp, name)
+
+        def recording(*args, _original=original, _name=name, **kwargs):
+            if sim.solver._capturing:
+                during.append(_name)
+            return _original(*args, **kwargs)
+
+        monkeypatch.setattr(wp, name, recording)
+    steps(sim, 5)
+    assert sim.solver.graph_captures == 1
+    assert during == []

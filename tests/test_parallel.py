@@ -82,3 +82,23 @@ def test_a_range_kernel_must_take_first():
 
     with pytest.raises(TypeError, match="first"):
         ParticleLaunch(no_first, 4, [wp.zeros(4, dtype=float)], device="cpu")
+
+
+def test_slot_sum_adds_as_numpy_does():
+    """`slot_sum` (the solves' stopping test sums its per-range slots on the device) must give
+    `numpy.sum` of the float32 slots bit for bit, as the host read it before the step was captured."""
+    import warp as wp
+
+    from warpsph.parallel import slot_sum
+
+    @wp.kernel
+    def total(a: wp.array(dtype=float), out: wp.array(dtype=float), k: int):
+        out[k] = slot_sum(a)
+
+    rng = np.random.default_rng(7)
+    for n in (3, 8, 16, 21):
+        values = (rng.random((50, n)) * rng.random((50, n)) ** 4 * 1e3).astype(np.float32)
+        out = wp.zeros(50, dtype=float, device="cpu")
+        for k in range(50):
+            wp.launch(total, 1, [wp.array(values[k], dtype=float, device="cpu")], [out, k], device="cpu")
+        np.testing.assert_array_equal(out.numpy(), values.sum(axis=1))

@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scene", nargs="?", help=f"scene file (.toml); default: the shipped '{DEFAULT_SCENE}' scene")
     run.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:N")
     run.add_argument("--graph", choices=("auto", "on", "off"), default="auto",
-                     help="capture the step into a graph and replay it (CUDA graph on a GPU; auto: on a GPU only)")
+                     help="capture the step into a graph and replay it (a CUDA graph on a GPU); auto: on a GPU and for CPU scenes that run on one thread")
     run.add_argument("--output", "-o", help="output .usdc or .usda (default: <scene name>.usdc in the current directory)")
     run.add_argument("--end-time", type=_positive_float("--end-time"), help="simulated seconds (overrides simulation.end_time)")
     run.add_argument("--fps", type=_positive_float("--fps"), help="output frames per second (overrides simulation.fps)")

@@ -137,7 +137,7 @@ class NeighborList:
         self.offsets = None
         self.counts = None
         self.scratch = None
-        self.total = 0
+        self.total = 0  # pairs of the last eager `search` (a captured search does not update it)
         self._empty = True
         self.largest = wp.zeros(REDUCTION_SLOTS, dtype=int, device=device)  # one slot per particle range
         self.near = wp.zeros(1, dtype=wp.uint8, device=device)
@@ -210,15 +210,20 @@ class NeighborList:
         if self.indices.shape[0] < self.total:
             self._allocate_pairs(int(self.total * 1.25) + 16)
 
-    def search_on_device(self, query: wp.array, points: wp.array, *, rebuild_grid: bool, ok: wp.array, overflow: wp.array,
-                         slot: int) -> None:
-        """`search` with the current stride and pair capacity and no host read (capturable): a list that
-        does not fit sets ok[0] = 0 and overflow[slot] = 1 (`neighbor_capacity_kernel`) instead of growing."""
+    def build_grid(self, points: wp.array) -> None:
+        """The hash grid of `points` (before a captured `search_on_device`, which reads it)."""
+        if not self._empty:
+            self.grid.build(points, self.cell)
+
+    def search_on_device(self, query: wp.array, points: wp.array, *, ok: wp.array, overflow: wp.array, slot: int) -> None:
+        """`search` on the grid `build_grid` made, with the current stride and pair capacity and no host
+        read (capturable): a list that does not fit sets ok[0] = 0 and overflow[slot] = 1
+        (`neighbor_capacity_kernel`) instead of growing. (The grid is built outside a captured step: on
+        CUDA, Warp's grid update copies the grid's description from one host buffer shared by every
+        grid, so two grids rebuilt inside one graph would both read the last one's at replay.)"""
         if self._empty:
             return
         n = query.shape[0]
-        if rebuild_grid:
-            self.grid.build(points, self.cell)
         self.largest.zero_()
         launch_particles(query_neighbors, n, [self.grid.id, query, points, self.lo, self.hi, self.period, self.h,
                                               self.exclude_self, self.stride, self.near, self.near_dims],
@@ -236,7 +241,8 @@ class NeighborList:
 
     def arrays(self) -> tuple:
         """Every array and launch constant a captured `compact` and the passes reading the list depend on."""
-        return (self.offsets, self.counts, self.scratch, self.indices, self.pair_x, self.pair_grad, self.pair_w, self.stride, self._empty)
+        return (self.offsets, self.counts, self.scratch, self.indices, self.pair_x, self.pair_grad, self.pair_w, self.stride, self._empty,
+                self.near, self.grid.id)
 
 
 @wp.kernel

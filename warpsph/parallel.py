@@ -130,6 +130,42 @@ class ParticleLaunch:
             f.result()
 
 
+@wp.func
+def slot_sum(a: wp.array(dtype=float)) -> float:
+    """The sum of a per-range reduction array in float32, added in numpy's order (its pairwise sum for up
+    to 128 values: eight running sums, then a tree), so it equals `a.numpy().sum()` bit for bit."""
+    n = a.shape[0]
+    res = float(0.0)
+    if n < 8:
+        for k in range(n):
+            res += a[k]
+        return res
+    r0 = float(a[0])
+    r1 = float(a[1])
+    r2 = float(a[2])
+    r3 = float(a[3])
+    r4 = float(a[4])
+    r5 = float(a[5])
+    r6 = float(a[6])
+    r7 = float(a[7])
+    i = int(8)
+    while i < n - n % 8:
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[i]
+        i += 1
+    return res
+
+
 def launch_particles(kernel, n: int, inputs, outputs=(), *, device, per_range=()) -> None:
     """Launch `kernel(first, *inputs, *outputs)` once over particles [0, n), split as `ParticleLaunch`
     (one range: a plain launch, slot 0 of each reduction array taking it all)."""

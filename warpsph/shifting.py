@@ -60,7 +60,7 @@ import warp as wp
 
 from .forces.viscosity import WallVelocities
 from .parallel import launch_particles
-from .sph import SPHContext, corrected_velocity_gradient
+from .sph import SPHContext, as_dt_array, corrected_velocity_gradient
 
 wp.set_module_options({"enable_backward": False})
 
@@ -115,8 +115,8 @@ def shift_plan_kernel(speed: wp.array(dtype=float), speed_given: wp.float64, dt:
     total = strength * h * vmax * dt[0]
     passes = int(0)
     factor = wp.float64(0.0)
-    if total > wp.float64(0.0):
-        passes = wp.min(max_passes, wp.max(1, int(wp.ceil(total / cap - wp.float64(1e-9)))))
+    if total > wp.float64(0.0):  # (min before the int: a huge speed must not overflow it)
+        passes = wp.max(1, int(wp.ceil(wp.min(total / cap - wp.float64(1e-9), wp.float64(max_passes)))))
         factor = wp.min(total / wp.float64(passes), cap)
     plan[0] = wp.float64(passes)
     plan[1] = factor
@@ -145,7 +145,7 @@ class ParticleShifting:
         self.strength = float(strength)
         self.surface_threshold = float(surface_threshold)
         self.compression_threshold = float(compression_threshold)
-        self._shift = self._velocity = None
+        self._shift = self._velocity = self.plan = None
         self._walls = WallVelocities()
 
     def apply(self, solver, state, dt: float | None = None, max_speed: float | None = None) -> None:
@@ -160,7 +160,8 @@ class ParticleShifting:
             self.plan = wp.zeros(3, dtype=wp.float64, device=dev)
             self._passes_done = wp.zeros(1, dtype=int, device=dev)
             self._more = wp.zeros(1, dtype=int, device=dev)
-        dt_array = solver.dt_array if dt is None else wp.array([dt], dtype=wp.float64, device=dev)
+        self._walls.reserve(m)  # outside the pass loop: a loop body captured on CUDA may not allocate
+        dt_array = solver.dt_array if dt is None else as_dt_array(dt, dev)
         h = m.support_radius
         wp.launch(shift_plan_kernel, dim=1, inputs=[solver.stats, -1.0 if max_speed is None else float(max_speed), dt_array, self.strength, h, MAX_STEP_FACTOR * h * h, MAX_PASSES, 0.1 * m.spacing],
                   outputs=[self.plan, self._passes_done, self._more], device=dev)
@@ -179,6 +180,9 @@ class ParticleShifting:
         wp.capture_while(self._more, one_pass)
 
     def last_plan(self) -> tuple[int, float]:
-        """(passes, factor per pass [m^2]) of the last `apply` (a host read; for tests and diagnostics)."""
+        """(passes, factor per pass [m^2]) of the last `apply` ((0, 0.0) before the first; a host read, for
+        tests and diagnostics)."""
+        if self.plan is None:
+            return 0, 0.0
         plan = self.plan.numpy()
         return int(plan[0]), float(plan[1])

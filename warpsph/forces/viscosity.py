@@ -152,13 +152,17 @@ class WallVelocities:
     def __init__(self):
         self._weighted = self._weight = self._velocity = None
 
+    def reserve(self, model) -> None:
+        """Allocate the buffers (before a captured step: a CUDA graph's loop body may not allocate)."""
+        size = max(model.boundary_count, 1)
+        if self._weighted is None or self._weighted.shape[0] != size:
+            self._weighted = wp.zeros(size, dtype=wp.vec3, device=model.device)
+            self._weight = wp.zeros(size, dtype=float, device=model.device)
+            self._velocity = wp.zeros(size, dtype=wp.vec3, device=model.device)
+
     def compute(self, solver, state, *, free_slip_mirror: bool) -> wp.array:
         m = solver.model
-        size = max(m.boundary_count, 1)
-        if self._weighted is None or self._weighted.shape[0] != size:
-            self._weighted = wp.zeros(size, dtype=wp.vec3, device=m.device)
-            self._weight = wp.zeros(size, dtype=float, device=m.device)
-            self._velocity = wp.zeros(size, dtype=wp.vec3, device=m.device)
+        self.reserve(m)
         if m.boundary_count:
             self._weighted.zero_()
             self._weight.zero_()

@@ -38,12 +38,15 @@ class SolverBase:
     float64 device array [s]) that add into one shared acceleration array that starts with gravity.
 
     A step keeps its decisions on the device: dt (`dt_array`, float64), the solves' stopping tests and
-    the shifting passes are written by kernels and steer the loops through `wp.capture_while`, so
-    `advance` issues no host read. With `graph="on"` the whole step is captured once into a graph (a
-    CUDA graph on `cuda:N`, Warp's recorded CPU graph on `cpu`) and replayed every step: the neighbour
-    search at the lists' current sizes, then `advance` unless a list overflowed (`wp.capture_if`);
-    after the step one small report (dt, max|v|, blow-up counts, iterations, errors, overflow) is
-    read, and an overflowed step is redone eagerly, where the search grows the lists.
+    the shifting passes are written by kernels and steer the loops through `wp.capture_while`, so a
+    captured `advance` needs no host read (run eagerly, it reads the stats back for an early blow-up
+    check, and each `capture_while` reads its condition). With `graph="on"` the step is captured once
+    into a graph (a CUDA graph on `cuda:N`, Warp's recorded CPU graph on `cpu`) and replayed every
+    step: the neighbour search at the lists' current sizes on hash grids built just before the replay,
+    then `advance` unless a list overflowed (`wp.capture_if`). After the step one small report (dt,
+    max|v|, blow-up counts, iterations, errors, overflow) is read; an overflowed step is redone
+    eagerly, where the search grows the lists. What the graph bakes in besides array addresses (the
+    scene's cfl, dt limits, gravity, the plug-ins' coefficients) is fixed for a simulation's life.
     """
 
     name = "base"
@@ -74,7 +77,6 @@ class SolverBase:
         self.check_lo = wp.vec3(*(np.asarray(model.domain_lo) - margin))
         self.check_hi = wp.vec3(*(np.asarray(model.domain_hi) + margin))
         self.dt = config.dt_max * 0.1  # the last step's dt [s] (host copy of dt_array after each step)
-        self.max_speed = 0.0  # largest fluid speed at the start of the last step [m/s]
         self.dt_array = wp.array([self.dt], dtype=wp.float64, device=dev)
         self.dt_limit_array = wp.array([math.inf], dtype=wp.float64, device=dev)
         self.solves = wp.zeros(4, dtype=wp.float64, device=dev)  # iterations and error of two solves (subclasses)
@@ -214,11 +216,21 @@ class SolverBase:
                 self._eager_step(state)
                 return self._read_report()
         with self.timers.phase("step graph"):
+            self._build_grids(state)
             wp.capture_launch(self._graph)
-        if self.report.numpy()[REPORT_OVERFLOW] != 0.0:  # a neighbour list outgrew its arrays: nothing was stepped
+            report = self.report.numpy()
+        if report[REPORT_OVERFLOW] != 0.0:  # a neighbour list outgrew its arrays: nothing was stepped
             self.graph_overflows += 1
             self._eager_step(state)  # grows the lists (new addresses: captured again two steps on)
-        return self._read_report()
+            report = None
+        return self._read_report(report)
+
+    def _build_grids(self, state) -> None:
+        """The hash grids a captured step's search reads, built just before its replay (asynchronous on
+        CUDA: no host wait; see `NeighborList.search_on_device` for why not inside the graph)."""
+        self.fluid_neighbors.build_grid(state.position)
+        if self.model.moving:
+            self.boundary_neighbors.build_grid(self.model.boundary_position)
 
     def _eager_step(self, state) -> None:
         with self.timers.phase("neighbors"):
@@ -242,10 +254,9 @@ class SolverBase:
 
         def step_body():
             wp.launch(begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
-            self.fluid_neighbors.search_on_device(state.position, state.position, rebuild_grid=True, ok=self.search_ok,
-                                                  overflow=self.report, slot=REPORT_OVERFLOW)
-            self.boundary_neighbors.search_on_device(state.position, m.boundary_position, rebuild_grid=m.moving, ok=self.search_ok,
-                                                     overflow=self.report, slot=REPORT_OVERFLOW)
+            self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report, slot=REPORT_OVERFLOW)
+            self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
+                                                     slot=REPORT_OVERFLOW)
             wp.capture_if(self.search_ok, lambda: self.advance(state))
 
         self._capturing = True
@@ -264,10 +275,10 @@ class SolverBase:
         self.graph_captures += 1
         return True
 
-    def _read_report(self) -> StepInfo:
-        r = self.report.numpy()
+    def _read_report(self, report=None) -> StepInfo:
+        """StepInfo from `report` (read back now unless given); in graph mode also the blow-up checks."""
+        r = self.report.numpy() if report is None else report
         self.dt = float(r[0])
-        self.max_speed = float(r[1])
         if self.graph_mode == "on":  # eager steps checked before their forces (forces_phase)
             self.check(int(r[2]), int(r[3]))
         return StepInfo(dt=self.dt, divergence_iterations=int(r[4]), pressure_iterations=int(r[6]), density_error=float(r[7]))

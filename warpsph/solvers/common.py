@@ -125,7 +125,8 @@ def begin_step_kernel(ok: wp.array(dtype=int), report: wp.array(dtype=wp.float64
 def step_report_kernel(dt: wp.array(dtype=wp.float64), stats: wp.array(dtype=float), solves: wp.array(dtype=wp.float64),
                        report: wp.array(dtype=wp.float64)):
     """What the host reads after a step, in one copy: dt [s], max|v| [m/s], non-finite and far-out particle
-    counts (stats at the step's start), then the solver's iterations and errors (`solves`, 4 slots)."""
+    counts (the stats `forces_phase` measured: after DFSPH's divergence solve), then the solver's
+    iterations and errors (`solves`, 4 slots)."""
     report[0] = dt[0]
     for k in range(3):
         report[1 + k] = wp.float64(stats[k])

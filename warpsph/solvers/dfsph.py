@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles
+from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles, slot_sum
 from ..params import Param
 from ..sph import SPHContext, cubic_w, density_rate, step_dt
 from .base import SolverBase
@@ -169,10 +169,7 @@ def solve_check_kernel(error_sum: wp.array(dtype=float), count: int, tolerance: 
     """The Jacobi loop's stopping test on the device: mean residual err = sum(error_sum) / count; more[0] = 0
     once err <= tolerance after at least min_iterations corrections, or after max_iterations; the
     iterations done and err go to solves[2 slot], solves[2 slot + 1] (slot 0 divergence, 1 density)."""
-    total = wp.float64(0.0)
-    for s in range(error_sum.shape[0]):  # one slot per particle range
-        total += wp.float64(error_sum[s])
-    err = total / wp.float64(wp.max(count, 1))
+    err = wp.float64(slot_sum(error_sum)) / wp.float64(wp.max(count, 1))  # one slot per particle range
     it = iterations[0]
     more[0] = 1
     if (err <= tolerance and it >= min_iterations) or it >= max_iterations:
