@@ -4,7 +4,6 @@ on the device: its state must equal the eager run's bit for bit, and its step re
 errors) exactly. On the CPU the graph is Warp's recorded CPU graph, so this runs without a GPU; on
 `cuda:N` the same capture makes a CUDA graph."""
 import math
-import tomllib
 
 import numpy as np
 import pytest
@@ -12,7 +11,6 @@ import pytest
 import warpsph
 import warpsph.cli
 from warpsph.errors import SimulationError, WarpsphError
-from warpsph.scene import apply_overrides, parse_scene
 
 CASES = {
     # the 2D cavity at 25 x 25: DFSPH with tension and warm starts, the consistent viscosity, a moving
@@ -29,14 +27,7 @@ CASES = {
 
 def make(case, graph):
     name, overrides = CASES[case]
-    path = warpsph.cli.shipped_scenes()[name]
-    if 'solver.name="wcsph"' in overrides:  # the scene's [solver] table holds DFSPH options
-        data = tomllib.loads(path.read_text())
-        data["solver"] = {"name": "wcsph"}
-        scene = parse_scene(apply_overrides(data, [o for o in overrides if not o.startswith("solver.")], path), path)
-    else:
-        scene = warpsph.load_scene(path, overrides=overrides)
-    return warpsph.Simulation(scene, graph=graph)
+    return warpsph.Simulation(warpsph.load_scene(warpsph.cli.shipped_scenes()[name], overrides=overrides), graph=graph)
 
 
 def steps(sim, count, fps=60.0):
@@ -61,6 +52,7 @@ def test_the_captured_step_gives_the_eager_step(case):
     """20 steps eager and 20 steps with the step captured once (after one eager warm-up step) and
     replayed: the same state bit for bit and the same dt, iterations and errors every step."""
     eager, graph = make(case, "off"), make(case, "on")
+    assert graph.solver.name == ("wcsph" if "wcsph" in case else "dfsph")
     infos_eager, infos_graph = steps(eager, 20), steps(graph, 20)
     assert infos_graph == infos_eager
     assert_same_state(eager, graph)
@@ -126,11 +118,10 @@ def test_run_checkpoint_and_reorder_with_the_graph(tmp_path):
 def test_a_blow_up_inside_a_captured_step_stops_the_run():
     """The blow-up checks of a captured step come back with its report: WCSPH far too stiff for its
     step (c = 1 m/s, dt_max = 0.05 s) stops with a SimulationError naming the step and time."""
-    path = warpsph.cli.shipped_scenes()["dam_break"]
-    data = tomllib.loads(path.read_text())
-    data["solver"] = {"name": "wcsph", "speed_of_sound": 1.0, "clamp_negative_pressure": False}
-    data = apply_overrides(data, ["simulation.particle_radius=0.1", "simulation.dt_max=0.05", "simulation.cfl=1.0"], path)
-    sim = warpsph.Simulation(parse_scene(data, path), graph="on")
+    scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["dam_break"],
+                               overrides=["simulation.particle_radius=0.1", "simulation.dt_max=0.05", "simulation.cfl=1.0", 'solver.name="wcsph"',
+                                          "solver.speed_of_sound=1.0", "solver.clamp_negative_pressure=false"])
+    sim = warpsph.Simulation(scene, graph="on")
     with pytest.raises(SimulationError) as info:
         sim.run(end_time=5.0)
     assert sim.solver.graph_captures == 1

@@ -40,18 +40,8 @@ def run(case, threads, monkeypatch, steps=12):
     monkeypatch.setenv("WARPSPH_CPU_THREADS", str(threads))
     monkeypatch.setattr(parallel, "MIN_PARALLEL_PARTICLES", 1)  # split even these small scenes
     name, overrides = CASES[case]
-    path = warpsph.cli.shipped_scenes()[name]
-    if 'solver.name="wcsph"' in overrides:  # the scene's [solver] table holds DFSPH options
-        import tomllib
-
-        from warpsph.scene import apply_overrides, parse_scene
-
-        data = tomllib.loads(path.read_text())
-        data["solver"] = {"name": "wcsph"}
-        scene = parse_scene(apply_overrides(data, [o for o in overrides if not o.startswith("solver.")], path), path)
-    else:
-        scene = warpsph.load_scene(path, overrides=overrides)
-    sim = warpsph.Simulation(scene)
+    sim = warpsph.Simulation(warpsph.load_scene(warpsph.cli.shipped_scenes()[name], overrides=overrides))
+    assert sim.solver.name == ("wcsph" if "wcsph" in case else "dfsph")
     infos = [sim.step() for _ in range(steps)]
     return sim, infos
 
