@@ -79,7 +79,7 @@ class SolverBase:
         self.dt = config.dt_max * 0.1  # the last step's dt [s] (host copy of dt_array after each step)
         self.dt_array = wp.array([self.dt], dtype=wp.float64, device=dev)
         self.dt_limit_array = wp.array([math.inf], dtype=wp.float64, device=dev)
-        self.solves = wp.zeros(4, dtype=wp.float64, device=dev)  # iterations and error of two solves (subclasses)
+        self.solves = wp.zeros(4, dtype=wp.float64, device=dev)  # iterations, error of the density solve, then the divergence solve
         self.report = wp.zeros(REPORT_OVERFLOW + 1, dtype=wp.float64, device=dev)
         self.search_ok = wp.ones(1, dtype=int, device=dev)
         self.gate_open = wp.ones(1, dtype=int, device=dev)
@@ -281,7 +281,7 @@ class SolverBase:
         self.dt = float(r[0])
         if self.graph_mode == "on":  # eager steps checked before their forces (forces_phase)
             self.check(int(r[2]), int(r[3]))
-        return StepInfo(dt=self.dt, divergence_iterations=int(r[4]), pressure_iterations=int(r[6]), density_error=float(r[7]))
+        return StepInfo(dt=self.dt, pressure_iterations=int(r[4]), density_error=float(r[5]), divergence_iterations=int(r[6]))
 
     def solve_history(self) -> dict:
         """What the next step takes from earlier ones besides the state (the solves' last dt), for checkpoints."""

@@ -126,7 +126,7 @@ def step_report_kernel(dt: wp.array(dtype=wp.float64), stats: wp.array(dtype=flo
                        report: wp.array(dtype=wp.float64)):
     """What the host reads after a step, in one copy: dt [s], max|v| [m/s], non-finite and far-out particle
     counts (the stats `forces_phase` measured: after DFSPH's divergence solve), then the solver's
-    iterations and errors (`solves`, 4 slots)."""
+    iterations and errors (`solves`: density solve, then divergence solve)."""
     report[0] = dt[0]
     for k in range(3):
         report[1 + k] = wp.float64(stats[k])

@@ -168,7 +168,8 @@ def solve_check_kernel(error_sum: wp.array(dtype=float), count: int, tolerance: 
                        iterations: wp.array(dtype=int), slot: int, solves: wp.array(dtype=wp.float64), more: wp.array(dtype=int)):
     """The Jacobi loop's stopping test on the device: mean residual err = sum(error_sum) / count; more[0] = 0
     once err <= tolerance after at least min_iterations corrections, or after max_iterations; the
-    iterations done and err go to solves[2 slot], solves[2 slot + 1] (slot 0 divergence, 1 density)."""
+    iterations done and err go to solves[2 slot], solves[2 slot + 1] (slot 0 density, 1 divergence, as
+    `last_dt` and `warm_scales`)."""
     err = wp.float64(slot_sum(error_sum)) / wp.float64(wp.max(count, 1))  # one slot per particle range
     it = iterations[0]
     more[0] = 1
@@ -263,7 +264,7 @@ class SolverDFSPH(SolverBase):
             residual, correct = self._launches(state, kappa, divergence, warm=False)
         self._solved[divergence] = True
         check = (solve_check_kernel, [self.error_sum, self.model.fluid_count, float(tolerance), int(min_iterations),
-                                      int(opt["max_iterations"]), self.iterations, 1 - slot, self.solves, self.more])
+                                      int(opt["max_iterations"]), self.iterations, slot, self.solves, self.more])
 
         def iteration():
             correct.launch()
