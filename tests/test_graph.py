@@ -162,11 +162,13 @@ def test_a_capture_that_fails_falls_back_to_eager_steps(monkeypatch):
 
 
 @pytest.mark.parametrize("case", ["cavity-shifting", "micropolar", "moving-obstacle"])
-def test_nothing_is_allocated_while_the_step_is_captured(case, monkeypatch):
+def test_nothing_is_allocated_or_read_back_while_the_step_is_captured(case, monkeypatch):
     """A CUDA graph's loop bodies may not allocate, so every buffer must exist before the capture: the
     cavity starts at rest, so its first (eager) step shifts in no pass and the shifting's wall buffers
-    must be reserved outside the pass loop. Every Python-side Warp allocation is recorded here while the
-    step is being captured (CPU captures would allow them, so this test is what stands for CUDA)."""
+    must be reserved outside the pass loop. Nor may a captured step wait for the device or read an array
+    back (a capture runs nothing, so the read would see stale data). Every Python-side Warp allocation,
+    synchronisation and `.numpy()` is recorded here while the step is being captured (CPU captures would
+    allow them, so this test is what stands for CUDA)."""
     import warp as wp
 
     sim = make(case, "on")
@@ -180,6 +182,23 @@ def test_nothing_is_allocated_while_the_step_is_captured(case, monkeypatch):
             return _original(*args, **kwargs)
 
         monkeypatch.setattr(wp, name, recording)
+    for name in ("synchronize", "synchronize_device", "synchronize_stream"):  # a host wait inside a CUDA capture is an error
+        original = getattr(wp, name)
+
+        def recording(*args, _original=original, _name=name, **kwargs):
+            if sim.solver._capturing:
+                during.append(_name)
+            return _original(*args, **kwargs)
+
+        monkeypatch.setattr(wp, name, recording)
+    original_numpy = wp.array.numpy
+
+    def numpy(self):  # a host read during a capture would read data the capture has not produced
+        if sim.solver._capturing:
+            during.append("numpy")
+        return original_numpy(self)
+
+    monkeypatch.setattr(wp.array, "numpy", numpy)
     steps(sim, 5)
     assert sim.solver.graph_captures == 1
     assert during == []
