@@ -6,6 +6,7 @@ front z = max x of the fluid + r after every frame, prints the relative error at
 with T <= --t-max and writes a plot (matplotlib, optional extra `plot`).
 
   python scripts/validate_dam_break.py --radius 0.0025 --plot dam_break_front.png
+  python scripts/validate_dam_break.py --radius 0.005 --set fluid.viscosity=1e-6   # water's viscosity
 """
 from __future__ import annotations
 
@@ -24,13 +25,13 @@ import warpsph  # noqa: E402
 from warpsph.data import read_reference  # noqa: E402
 
 
-def front_history(radius: float, t_max: float, solver: str, fps: float = 60.0):
-    """(T, Z) of the simulated surge front, one sample per frame."""
+def front_history(radius: float, t_max: float, solver: str, fps: float = 60.0, settings=()):
+    """(T, Z) of the simulated surge front, one sample per frame; settings: scene overrides (--set)."""
     a, g = 0.25, 9.81
     end = t_max / math.sqrt(2 * g / a)
     scene = warpsph.load_scene(ROOT / "scenes" / "dam_break_2d.toml",
                                overrides=[f"simulation.particle_radius={radius}", f"simulation.end_time={end}",
-                                          f"simulation.fps={fps}", f'solver.name="{solver}"'])
+                                          f"simulation.fps={fps}", f'solver.name="{solver}"', *settings])
     sim = warpsph.Simulation(scene)
     T, Z = [], []
     t0 = time.perf_counter()
@@ -61,10 +62,12 @@ def main() -> int:
     ap.add_argument("--t-max", type=float, default=2.5, help="largest non-dimensional time T compared")
     ap.add_argument("--solver", default="dfsph", choices=["dfsph", "wcsph"])
     ap.add_argument("--plot", help="write a PNG of Z(T) against the reference")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override, as warpsph run --set")
     a = ap.parse_args()
-    T, Z, sim, wall = front_history(a.radius, a.t_max, a.solver)
+    T, Z, sim, wall = front_history(a.radius, a.t_max, a.solver, settings=a.set)
     t_ref, z_ref, z_sim, rel = compare(T, Z, a.t_max)
-    print(f"dam break 2D: r = {a.radius} m, {sim.model.fluid_count} fluid particles, {sim.step_count} steps, {wall:.1f} s wall")
+    extra = "".join(f", {kv}" for kv in a.set)
+    print(f"dam break 2D: r = {a.radius} m{extra}, {sim.model.fluid_count} fluid particles, {sim.step_count} steps, {wall:.1f} s wall")
     for t, zr, zs, e in zip(t_ref, z_ref, z_sim, rel):
         print(f"  T = {t:5.3f}  Z_ref = {zr:5.3f}  Z_sim = {zs:5.3f}  error = {100 * e:+5.1f} %")
     print(f"max |error| = {100 * np.abs(rel).max():.1f} % over {len(rel)} reference points with T <= {a.t_max}")
