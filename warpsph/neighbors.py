@@ -45,6 +45,22 @@ def image_offset(image: int, period: wp.vec3) -> wp.vec3:
     return s
 
 
+@wp.func
+def gather_neighbors(grid: wp.uint64, y: wp.vec3, points: wp.array(dtype=wp.vec3), h: float, row: int, excluded: int, stride: int,
+                     scratch: wp.array(dtype=int), c: int) -> int:
+    """Append the points within h of y (a query point or its periodic image) to scratch row `row`
+    (stride entries; the count c goes on past the stride), leaving out point `excluded` (-1: none);
+    returns the new count."""
+    h2 = h * h
+    for j in wp.hash_grid_query(grid, y, h):
+        d = y - points[j]
+        if wp.dot(d, d) < h2 and j != excluded:
+            if c < stride:
+                scratch[row * stride + c] = j
+            c += 1
+    return c
+
+
 @wp.kernel
 def query_neighbors(first: int, grid: wp.uint64, query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3),
                     lo: wp.vec3, hi: wp.vec3, period: wp.vec3, h: float, exclude_self: int, stride: int,
@@ -66,17 +82,19 @@ def query_neighbors(first: int, grid: wp.uint64, query: wp.array(dtype=wp.vec3),
             if near[(cz * near_dims[1] + cy) * near_dims[0] + cx] == wp.uint8(0):
                 counts[i] = 0
                 return
-    h2 = h * h
     periodic = period[0] > 0.0 or period[1] > 0.0 or period[2] > 0.0
-    for image in range(27):
-        if (not periodic and image == 13) or (periodic and image_reaches(image, x, lo, hi, period, h)):
-            y = x + image_offset(image, period)
-            for j in wp.hash_grid_query(grid, y, h):
-                d = y - points[j]
-                if wp.dot(d, d) < h2 and not (exclude_self != 0 and j == i and image == 13):
-                    if c < stride:
-                        scratch[i * stride + c] = j
-                    c += 1
+    excluded = int(-1)
+    if exclude_self != 0:
+        excluded = i
+    if not periodic:  # the common case, without the image loop
+        c = gather_neighbors(grid, x, points, h, i, excluded, stride, scratch, c)
+    else:
+        for image in range(27):
+            if image_reaches(image, x, lo, hi, period, h):
+                own = int(-1)
+                if image == 13:  # only the particle itself, not its images, is left out
+                    own = excluded
+                c = gather_neighbors(grid, x + image_offset(image, period), points, h, i, own, stride, scratch, c)
     counts[i] = c
     wp.atomic_max(largest, 0, c)
 
