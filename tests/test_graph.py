@@ -173,32 +173,22 @@ def test_nothing_is_allocated_or_read_back_while_the_step_is_captured(case, monk
 
     sim = make(case, "on")
     during = []
-    for name in ("zeros", "empty", "zeros_like", "empty_like", "clone", "ones", "full"):  # (wp.array is a class: kept)
-        original = getattr(wp, name)
 
-        def recording(*args, _original=original, _name=name, **kwargs):
+    def record(owner, name):
+        original = getattr(owner, name)
+
+        def recording(*args, **kwargs):
             if sim.solver._capturing:
-                during.append(_name)
-            return _original(*args, **kwargs)
+                during.append(name)
+            return original(*args, **kwargs)
 
-        monkeypatch.setattr(wp, name, recording)
+        monkeypatch.setattr(owner, name, recording)
+
+    for name in ("zeros", "empty", "zeros_like", "empty_like", "clone", "ones", "full"):  # allocations (wp.array is a class: kept)
+        record(wp, name)
     for name in ("synchronize", "synchronize_device", "synchronize_stream"):  # a host wait inside a CUDA capture is an error
-        original = getattr(wp, name)
-
-        def recording(*args, _original=original, _name=name, **kwargs):
-            if sim.solver._capturing:
-                during.append(_name)
-            return _original(*args, **kwargs)
-
-        monkeypatch.setattr(wp, name, recording)
-    original_numpy = wp.array.numpy
-
-    def numpy(self):  # a host read during a capture would read data the capture has not produced
-        if sim.solver._capturing:
-            during.append("numpy")
-        return original_numpy(self)
-
-    monkeypatch.setattr(wp.array, "numpy", numpy)
+        record(wp, name)
+    record(wp.array, "numpy")  # a read during a capture would see data the capture has not produced
     steps(sim, 5)
     assert sim.solver.graph_captures == 1
     assert during == []
