@@ -1,0 +1,77 @@
+#!/usr/bin/env python3
+"""Time the pieces of one step on its own: neighbour search parts, the DFSPH passes, the forces.
+
+Runs a shipped scene for a few steps (so the lists look like a running simulation's), then launches
+each piece `--repeat` times and prints milliseconds per launch. Use it to see where a step's time
+goes; `scripts/benchmark.py` times whole runs.
+
+  python scripts/profile_step.py --radius 0.025                 # the 3D dam break, 8,000 particles
+  python scripts/profile_step.py --scene lid_driven_cavity_2d --radius 0.01
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import warp as wp  # noqa: E402
+
+import warpsph  # noqa: E402
+import warpsph.cli  # noqa: E402
+from warpsph.neighbors import query_neighbors  # noqa: E402
+from warpsph.parallel import launch_particles  # noqa: E402
+
+
+def per_launch_ms(f, repeat: int) -> float:
+    f()  # warm (and compile)
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        f()
+    wp.synchronize()
+    return 1000.0 * (time.perf_counter() - t0) / repeat
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scene", default="dam_break")
+    ap.add_argument("--radius", type=float, default=0.025)
+    ap.add_argument("--steps", type=int, default=30, help="steps run before timing")
+    ap.add_argument("--repeat", type=int, default=10)
+    ap.add_argument("--device", default="cpu")
+    a = ap.parse_args()
+    wp.config.quiet = True
+    scene = warpsph.load_scene(warpsph.cli.shipped_scenes()[a.scene], overrides=[f"simulation.particle_radius={a.radius}"])
+    sim = warpsph.Simulation(scene, device=a.device, graph="off")
+    for _ in range(a.steps):
+        sim.step()
+    s, st, m = sim.solver, sim.state, sim.model
+    n = m.fluid_count
+    s.update_neighbors(st)
+    rows = []
+    for name, nl, points in (("fluid", s.fluid_neighbors, st.position), ("boundary", s.boundary_neighbors, m.boundary_position)):
+        if nl._empty:
+            continue
+        query = [nl.grid.id, st.position, points, nl.lo, nl.hi, nl.period, nl.h, nl.exclude_self, nl.stride, nl.near, nl.near_dims]
+        rows += [(f"{name} grid build", lambda nl=nl, p=points: nl.grid.build(p, nl.cell)),
+                 (f"{name} query ({nl.total} pairs)", lambda nl=nl, q=query: launch_particles(query_neighbors, n, q, [nl.scratch, nl.counts, nl.largest],
+                                                                                          device=m.device, per_range=("largest",))),
+                 (f"{name} scan", lambda nl=nl: wp.utils.array_scan(nl.counts[:n], nl.offsets[1:], inclusive=True)),
+                 (f"{name} compact", lambda nl=nl, p=points: nl.compact(st.position, p))]
+    rows.append(("whole neighbour build (search + compact, both lists)", lambda: s.update_neighbors(st)))
+    rows.append(("density", lambda: s.compute_density(st)))
+    rows.append(("non-pressure forces", lambda: s.non_pressure_accelerations(st)))
+    if s.name == "dfsph":
+        residual, correct = s._launches(st, st.kappa, divergence=False, warm=False)
+        rows += [("DFSPH residual pass", residual.launch), ("DFSPH correction pass", correct.launch)]
+    print(f"{a.scene}: r = {a.radius} m, {n} fluid and {m.boundary_count} boundary particles, {sim.device}, after {a.steps} steps")
+    for name, f in rows:
+        print(f"  {name:58s} {per_launch_ms(f, a.repeat):8.2f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
