@@ -7,6 +7,7 @@ goes; `scripts/benchmark.py` times whole runs.
 
   python scripts/profile_step.py --radius 0.025                 # the 3D dam break, 8,000 particles
   python scripts/profile_step.py --scene lid_driven_cavity_2d --radius 0.01
+  python scripts/profile_step.py --radius 0.025 --cell 0.5 0.75 1.0   # fluid query on grids of other cell sizes
 """
 from __future__ import annotations
 
@@ -42,6 +43,8 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=30, help="steps run before timing")
     ap.add_argument("--repeat", type=int, default=10)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--cell", type=float, nargs="*", default=[],
+                    help="also time the fluid query on hash grids with these cell sizes (fractions of h; warpsph uses 1)")
     a = ap.parse_args()
     wp.config.quiet = True
     scene = warpsph.load_scene(warpsph.cli.shipped_scenes()[a.scene], overrides=[f"simulation.particle_radius={a.radius}"])
@@ -61,6 +64,20 @@ def main() -> int:
                                                                                           device=m.device, per_range=("largest",))),
                  (f"{name} scan", lambda nl=nl: wp.utils.array_scan(nl.counts[:n], nl.offsets[1:], inclusive=True)),
                  (f"{name} compact", lambda nl=nl, p=points: nl.compact(st.position, p))]
+    nl = s.fluid_neighbors
+    extent = [hi - lo for lo, hi in zip(m.domain_lo, m.domain_hi)]
+    grids = []  # kept alive: a launch holds only the grid's id
+    for fraction in a.cell:
+        cell = fraction * nl.h
+        dims = [max(1, min(256, int(-(-e // cell)) + 1)) for e in extent]
+        if m.dimension == 2:
+            dims[2] = 1
+        grid = wp.HashGrid(*dims, device=m.device)
+        grid.build(st.position, cell)
+        grids.append(grid)
+        query = [grid.id, st.position, st.position, nl.lo, nl.hi, nl.period, nl.h, nl.exclude_self, nl.stride, nl.near, nl.near_dims]
+        rows.append((f"fluid query, grid cells {fraction:g} h", lambda q=query: launch_particles(query_neighbors, n, q, [nl.scratch, nl.counts, nl.largest],
+                                                                                            device=m.device, per_range=("largest",))))
     rows.append(("whole neighbour build (search + compact, both lists)", lambda: s.update_neighbors(st)))
     rows.append(("density", lambda: s.compute_density(st)))
     rows.append(("non-pressure forces", lambda: s.non_pressure_accelerations(st)))
