@@ -116,15 +116,28 @@ def test_run_checkpoint_and_reorder_with_the_graph(tmp_path):
 
 
 def test_a_blow_up_inside_a_captured_step_stops_the_run():
-    """The blow-up checks of a captured step come back with its report: WCSPH far too stiff for its
-    step (c = 1 m/s, dt_max = 0.05 s) stops with a SimulationError naming the step and time."""
+    """The blow-up checks of a captured step come back with its report. A NaN velocity put into one
+    particle between two replays must stop the next (replayed) step with the non-finite error naming
+    the step and time, and a WCSPH run far too stiff for its step (c = 1 m/s, dt_max = 0.05 s; the
+    frame's density abort lifted) must stop once particles leave the domain."""
+    sim = make("micropolar", "on")
+    steps(sim, 4)
+    assert sim.solver.graph_captures == 1
+    v = sim.state.velocity.numpy()
+    v[7] = np.nan
+    sim.state.velocity.assign(v)
+    with pytest.raises(SimulationError, match="non-finite") as info:
+        sim.step()
+    assert info.value.step == 4 and math.isfinite(info.value.time)
+
     scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["dam_break"],
                                overrides=["simulation.particle_radius=0.1", "simulation.dt_max=0.05", "simulation.cfl=1.0", 'solver.name="wcsph"',
-                                          "solver.speed_of_sound=1.0", "solver.clamp_negative_pressure=false"])
+                                          "solver.speed_of_sound=1.0", "solver.clamp_negative_pressure=false",
+                                          "simulation.max_density_error_abort=10"])
     sim = warpsph.Simulation(scene, graph="on")
-    with pytest.raises(SimulationError) as info:
-        sim.run(end_time=5.0)
-    assert sim.solver.graph_captures == 1
+    with pytest.raises(SimulationError, match="left the domain") as info:
+        sim.run(end_time=50.0)
+    assert sim.solver.graph_captures >= 1 and sim.solver.graph_replays > 100  # (lists grow as it compresses: captured anew)
     assert info.value.step is not None and math.isfinite(info.value.time)
 
 
