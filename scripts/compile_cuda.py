@@ -6,7 +6,8 @@ CUDA driver can still check that the kernels build for `cuda:N` (the test suite 
 
   python scripts/compile_cuda.py --arch 90      # sm_90 (H100); 80 = A100, 89 = L40/RTX 4090
 
-Prints one line per module and exits with status 1 if any module fails to compile.
+Prints one line per module and exits with status 1 if any module fails to compile or leaves a
+generic kernel uncompiled for want of overloads.
 """
 from __future__ import annotations
 
@@ -39,6 +40,10 @@ def main() -> int:
         for name in MODULES:
             t0 = time.perf_counter()
             try:
+                module = wp.get_module(name)
+                skipped = [key for key, k in module.kernels.items() if k.is_generic and not k.overloads]
+                if skipped:  # AOT compilation leaves a generic kernel without overloads out: declare them (wp.overload)
+                    raise RuntimeError(f"generic kernels without overloads would not be compiled: {', '.join(skipped)}")
                 wp.compile_aot_module(name, arch=a.arch, module_dir=out)
             except Exception as e:  # report every module, then fail
                 failed += 1

@@ -29,6 +29,7 @@ from warpsph.parallel import launch_particles  # noqa: E402
 
 def per_launch_ms(f, repeat: int) -> float:
     f()  # warm (and compile)
+    wp.synchronize()
     t0 = time.perf_counter()
     for _ in range(repeat):
         f()
@@ -69,7 +70,7 @@ def main() -> int:
     grids = []  # kept alive: a launch holds only the grid's id
     for fraction in a.cell:
         cell = fraction * nl.h
-        dims = [max(1, min(256, int(-(-e // cell)) + 1)) for e in extent]
+        dims = [max(1, min(128, int(-(-e // cell)) + 1)) for e in extent]  # capped as NeighborList's grid
         if m.dimension == 2:
             dims[2] = 1
         grid = wp.HashGrid(*dims, device=m.device)

@@ -33,6 +33,7 @@ def front_history(radius: float, t_max: float, solver: str, fps: float = 60.0, s
                                overrides=[f"simulation.particle_radius={radius}", f"simulation.end_time={end}",
                                           f"simulation.fps={fps}", f'solver.name="{solver}"', *settings])
     sim = warpsph.Simulation(scene)
+    radius = sim.model.particle_radius  # (a --set may have changed it)
     T, Z = [], []
     t0 = time.perf_counter()
     while True:
@@ -67,7 +68,7 @@ def main() -> int:
     T, Z, sim, wall = front_history(a.radius, a.t_max, a.solver, settings=a.set)
     t_ref, z_ref, z_sim, rel = compare(T, Z, a.t_max)
     extra = "".join(f", {kv}" for kv in a.set)
-    print(f"dam break 2D: r = {a.radius} m{extra}, {sim.model.fluid_count} fluid particles, {sim.step_count} steps, {wall:.1f} s wall")
+    print(f"dam break 2D: r = {sim.model.particle_radius:g} m{extra}, {sim.model.fluid_count} fluid particles, {sim.step_count} steps, {wall:.1f} s wall")
     for t, zr, zs, e in zip(t_ref, z_ref, z_sim, rel):
         print(f"  T = {t:5.3f}  Z_ref = {zr:5.3f}  Z_sim = {zs:5.3f}  error = {100 * e:+5.1f} %")
     print(f"max |error| = {100 * np.abs(rel).max():.1f} % over {len(rel)} reference points with T <= {a.t_max}")

@@ -232,3 +232,19 @@ def test_ctrl_c_keeps_every_frame_readable(tmp_path):
     assert all(len(p) == len(frames["positions"][0]) for p in frames["positions"])
     assert "Traceback" not in err
     assert not list(tmp_path.glob("*.tmp-*")), "temporary files left behind"
+
+
+def test_the_summary_says_how_many_steps_replayed_the_step_graph(tmp_path, capsys):
+    """`warpsph run` ends with the device and the step graph's use: with --graph on every step but the
+    first (eager, it compiles and sizes the buffers) replays the one capture; with --graph off none."""
+    import re
+
+    scene = str(ROOT / "scenes" / "hydrostatic_2d.toml")
+    for mode, expected in (("on", r"on cpu, step graph: (\d+) of (\d+) steps replayed \(1 capture\)"), ("off", r"on cpu, no step graph")):
+        out = tmp_path / f"{mode}.usdc"
+        assert cli(["run", scene, "--end-time", "0.05", "--graph", mode, "--output", str(out)]) == 0
+        match = re.search(expected, capsys.readouterr().out)
+        assert match, mode
+        if mode == "on":
+            replayed, steps = map(int, match.groups())
+            assert replayed == steps - 1 > 0

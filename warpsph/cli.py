@@ -160,10 +160,18 @@ def cmd_run(args) -> int:
         print(f"warpsph: {status}: {summary.steps} steps, {summary.simulated_time:.4g} s simulated in {summary.wall_seconds:.1f} s wall "
               f"({summary.wall_seconds / max(summary.simulated_time, 1e-12):.2f} s per simulated s), "
               f"mean solver iterations {summary.mean_pressure_iterations:.1f} (divergence {summary.mean_divergence_iterations:.1f}), "
-              f"max density error {100 * summary.max_density_error:.2f} %, step graph: {sim.solver.graph_mode} ({sim.device})\n"
+              f"max density error {100 * summary.max_density_error:.2f} % on {sim.device}, {_graph_summary(sim.solver, summary.steps)}\n"
               f"warpsph: wrote {summary.frames} frames to {summary.output}"
               + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else ""))
     return 130 if summary.interrupted else 0
+
+
+def _graph_summary(solver, steps: int) -> str:
+    """How the steps ran: 'step graph: N of M steps replayed (K captures)' or 'no step graph'."""
+    if solver.graph_replays == 0:
+        return "no step graph"
+    captures = f"{solver.graph_captures} capture" + ("s" if solver.graph_captures != 1 else "")
+    return f"step graph: {solver.graph_replays} of {steps} steps replayed ({captures})"
 
 
 def cmd_scenes(args) -> int:

@@ -196,8 +196,13 @@ def move_boundary_kernel(rest: wp.array(dtype=wp.vec3), motion: wp.array(dtype=i
 
 @wp.kernel
 def gather_kernel(src: wp.array(dtype=Any), perm: wp.array(dtype=int), dst: wp.array(dtype=Any)):
+    """dst[i] = src[perm[i]] (State.reorder)."""
     i = wp.tid()
     dst[i] = src[perm[i]]
+
+
+for _dtype in (wp.vec3, wp.float32, wp.int32):  # the State fields' types, compiled with the module (CUDA ahead of time too)
+    wp.overload(gather_kernel, {"src": wp.array(dtype=_dtype), "dst": wp.array(dtype=_dtype)})
 
 
 class ModelBuilder:
