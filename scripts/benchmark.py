@@ -43,6 +43,7 @@ def run_one(radius: float, end_time: float, device: str, vorticity: str, output:
     phases = summary.phase_seconds
     return {
         "scene": scene_name, "radius": radius, "device": sim.device, "vorticity": vorticity, "graph": sim.solver.graph_mode,
+        "graph_replays": sim.solver.graph_replays, "graph_captures": sim.solver.graph_captures,
         "fluid_particles": sim.model.fluid_count, "boundary_particles": sim.model.boundary_count,
         "steps": summary.steps, "sim_time": summary.simulated_time, "setup_s": setup,
         "wall_s": summary.wall_seconds, "wall_per_sim_s": summary.wall_seconds / summary.simulated_time,
@@ -93,7 +94,7 @@ def main() -> int:
                 continue
             phases = " ".join(f"{k}={v:.2f}s" for k, v in r["phase_s"].items())
             extra = "".join(f" set:{kv}" for kv in a.set)
-            print(f"warpsph scene={a.scene}{extra} radius={radius} vorticity={vort} device={r['device']} graph={r['graph']} fluid_particles={r['fluid_particles']} "
+            print(f"warpsph scene={a.scene}{extra} radius={radius} vorticity={vort} device={r['device']} graph={r['graph']} replays={r['graph_replays']} fluid_particles={r['fluid_particles']} "
                   f"boundary_particles={r['boundary_particles']} steps={r['steps']} sim_time={r['sim_time']:.3f} "
                   f"wall_s={r['wall_s']:.2f} wall_per_sim_s={r['wall_per_sim_s']:.2f} ms_per_step={r['ms_per_step']:.1f} "
                   f"iterations={r['mean_pressure_iterations']:.2f}/{r['mean_divergence_iterations']:.2f} {phases}", flush=True)
