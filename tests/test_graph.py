@@ -2,8 +2,11 @@
 eager step, with every decision (dt, the solves' stopping tests, the shifting passes) taken by kernels
 on the device: its state must equal the eager run's bit for bit, and its step reports (dt, iterations,
 errors) exactly. On the CPU the graph is Warp's recorded CPU graph, so this runs without a GPU; on
-`cuda:N` the same capture makes a CUDA graph."""
+`cuda:N` the same capture makes a CUDA graph: `WARPSPH_TEST_DEVICE=cuda:0 python -m pytest
+tests/test_graph.py` runs these cases there (the default and CI: cpu; the CPU-only policy test is
+skipped on other devices)."""
 import math
+import os
 
 import numpy as np
 import pytest
@@ -25,9 +28,12 @@ CASES = {
 }
 
 
+DEVICE = os.environ.get("WARPSPH_TEST_DEVICE", "cpu")
+
+
 def make(case, graph):
     name, overrides = CASES[case]
-    return warpsph.Simulation(warpsph.load_scene(warpsph.cli.shipped_scenes()[name], overrides=overrides), graph=graph)
+    return warpsph.Simulation(warpsph.load_scene(warpsph.cli.shipped_scenes()[name], overrides=overrides), device=DEVICE, graph=graph)
 
 
 def steps(sim, count, fps=60.0):
@@ -39,12 +45,32 @@ def steps(sim, count, fps=60.0):
     return infos
 
 
+EXACT = DEVICE == "cpu"  # on a GPU float atomics (error sums, wall-velocity scatters) add in a varying order
+
+
 def assert_same_state(a, b):
+    """Bit for bit on the CPU; on a GPU to float32 round-off grown over the steps."""
     fa, fb = a.fluid_numpy(refresh=False), b.fluid_numpy(refresh=False)
     for key in ("position", "velocity", "density", "pressure", "angular_velocity"):
         if key in fa:
-            np.testing.assert_array_equal(fb[key], fa[key], err_msg=key)
-    assert a.time == b.time and a.step_count == b.step_count
+            if EXACT:
+                np.testing.assert_array_equal(fb[key], fa[key], err_msg=key)
+            else:
+                scale = max(float(np.abs(fa[key]).max()), 1e-6)
+                np.testing.assert_allclose(fb[key], fa[key], rtol=0, atol=1e-3 * scale, err_msg=key)
+    assert a.step_count == b.step_count
+    assert a.time == b.time if EXACT else a.time == pytest.approx(b.time, rel=1e-6)
+
+
+def assert_same_infos(a, b):
+    """The step reports: identical on the CPU; on a GPU dt to 1e-6 and iterations within one."""
+    if EXACT:
+        assert a == b
+        return
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.dt == pytest.approx(y.dt, rel=1e-6)
+        assert abs(x.pressure_iterations - y.pressure_iterations) <= 1 and abs(x.divergence_iterations - y.divergence_iterations) <= 1
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -54,7 +80,7 @@ def test_the_captured_step_gives_the_eager_step(case):
     eager, graph = make(case, "off"), make(case, "on")
     assert graph.solver.name == ("wcsph" if "wcsph" in case else "dfsph")
     infos_eager, infos_graph = steps(eager, 20), steps(graph, 20)
-    assert infos_graph == infos_eager
+    assert_same_infos(infos_graph, infos_eager)
     assert_same_state(eager, graph)
     assert eager.solver.graph_captures == 0 and graph.solver.graph_captures >= 1
     if case == "cavity-shifting":
@@ -134,13 +160,14 @@ def test_a_blow_up_inside_a_captured_step_stops_the_run():
                                overrides=["simulation.particle_radius=0.1", "simulation.dt_max=0.05", "simulation.cfl=1.0", 'solver.name="wcsph"',
                                           "solver.speed_of_sound=1.0", "solver.clamp_negative_pressure=false",
                                           "simulation.max_density_error_abort=10"])
-    sim = warpsph.Simulation(scene, graph="on")
+    sim = warpsph.Simulation(scene, device=DEVICE, graph="on")
     with pytest.raises(SimulationError, match="left the domain") as info:
         sim.run(end_time=50.0)
     assert sim.solver.graph_captures >= 1 and sim.solver.graph_replays > 100  # (lists grow as it compresses: captured anew)
     assert info.value.step is not None and math.isfinite(info.value.time)
 
 
+@pytest.mark.skipif(DEVICE != "cpu", reason="the CPU's auto policy")
 def test_graph_modes(monkeypatch):
     """auto on the CPU: on where the launches run as one range anyway, off where they are split over
     several cores (a one-thread replay would be slower); an unknown mode is a one-line error."""
@@ -169,7 +196,7 @@ def test_a_capture_that_fails_falls_back_to_eager_steps(monkeypatch):
     monkeypatch.setattr(wp, "ScopedCapture", NoCapture)
     with pytest.warns(RuntimeWarning, match="graph capture of the step failed"):
         infos = steps(graph, 6)
-    assert infos == steps(eager, 6)
+    assert_same_infos(infos, steps(eager, 6))
     assert graph.solver.graph_mode == "off" and graph.solver.graph_captures == 0
     assert_same_state(eager, graph)
 
