@@ -210,14 +210,11 @@ class NeighborList:
             self.total = 0
             return
         if rebuild_grid:
-            self.grid.build(points, self.cell)
+            self.build_grid(points)
         while True:
             if self.scratch is None or self.scratch.shape[0] < n * self.stride:
                 self.scratch = wp.empty(n * self.stride, dtype=int, device=dev)
-            self.largest.zero_()
-            launch_particles(query_neighbors, n, [self.grid.id, query, points, self.lo, self.hi, self.period, self.h,
-                                                  self.exclude_self, self.stride, self.near, self.near_dims],
-                             [self.scratch, self.counts, self.largest], device=dev, per_range=("largest",))
+            self._query(query, points)
             largest = int(self.largest.numpy().max())
             if largest <= self.stride:
                 wp.utils.array_scan(self.counts[:n], self.offsets[1:], inclusive=True)
@@ -242,13 +239,17 @@ class NeighborList:
         if self._empty:
             return
         n = query.shape[0]
-        self.largest.zero_()
-        launch_particles(query_neighbors, n, [self.grid.id, query, points, self.lo, self.hi, self.period, self.h,
-                                              self.exclude_self, self.stride, self.near, self.near_dims],
-                         [self.scratch, self.counts, self.largest], device=self.device, per_range=("largest",))
+        self._query(query, points)
         wp.utils.array_scan(self.counts[:n], self.offsets[1:], inclusive=True)
         wp.launch(neighbor_capacity_kernel, dim=1, inputs=[self.largest, self.offsets, n, self.stride, self.indices.shape[0], int(slot)],
                   outputs=[ok, overflow], device=self.device)
+
+    def _query(self, query: wp.array, points: wp.array) -> None:
+        """counts, scratch (up to the stride) and `largest` from one grid query per query point."""
+        self.largest.zero_()
+        launch_particles(query_neighbors, query.shape[0], [self.grid.id, query, points, self.lo, self.hi, self.period, self.h,
+                                                           self.exclude_self, self.stride, self.near, self.near_dims],
+                         [self.scratch, self.counts, self.largest], device=self.device, per_range=("largest",))
 
     def compact(self, query: wp.array, points: wp.array) -> None:
         """Second half of `build`: scratch -> CSR with the pair data (device only; capturable)."""

@@ -96,7 +96,7 @@ class SolverBase:
         self._capturing = False
         self.graph_captures = 0  # how many times the step was captured (a new capture when arrays move)
         self.graph_overflows = 0  # captured steps skipped and redone eagerly because a neighbour list overflowed
-        self.graph_replays = 0  # steps run by replaying the graph
+        self.graph_replays = 0  # steps done by replaying the graph (an overflowed replay, redone eagerly, not counted)
 
     # --- shared passes -------------------------------------------------------------------------
     def update_neighbors(self, state) -> None:
@@ -220,11 +220,11 @@ class SolverBase:
             self._build_grids(state)
             wp.capture_launch(self._graph)
             report = self.report.numpy()
-        self.graph_replays += 1
         if report[REPORT_OVERFLOW] != 0.0:  # a neighbour list outgrew its arrays: nothing was stepped
             self.graph_overflows += 1
             self._eager_step(state)  # grows the lists (new addresses: captured again two steps on)
-            report = None
+            return self._read_report()
+        self.graph_replays += 1
         return self._read_report(report)
 
     def _build_grids(self, state) -> None:
