@@ -217,19 +217,19 @@ class SolverDFSPH(SolverBase):
         self.warm_scales = wp.zeros(2, dtype=wp.float64, device=dev)
         self.iterations = wp.zeros(1, dtype=int, device=dev)
         self.more = wp.zeros(1, dtype=int, device=dev)
-        self._solved = {False: False, True: False}  # whether a solve ran before (warm start from its kappa)
+        self._solved = [False, False]  # whether each solve (slot 0 density, 1 divergence) ran before: a warm start from its kappa
 
     def solve_history(self) -> dict:
         """{"density": dt, "divergence": dt} of the solves that ran (their warm starts rescale by it)."""
         last = self.last_dt.numpy()
-        return {which: (float(last[slot]) if self._solved[bool(slot)] else None) for which, slot in (("density", 0), ("divergence", 1))}
+        return {which: (float(last[slot]) if self._solved[slot] else None) for which, slot in (("density", 0), ("divergence", 1))}
 
     def restore_history(self, dt: float, history: dict) -> None:
         super().restore_history(dt, history)
         last = self.last_dt.numpy()
         for which, slot in (("density", 0), ("divergence", 1)):
             value = history.get(which)
-            self._solved[bool(slot)] = value is not None
+            self._solved[slot] = value is not None
             if value is not None:
                 last[slot] = float(value)
         self.last_dt.assign(last)
@@ -252,7 +252,7 @@ class SolverDFSPH(SolverBase):
         decides on the device; `wp.capture_while` loops); iterations and error land in `solves`."""
         opt, dev = self.options, self.model.device
         slot = int(divergence)
-        if opt["warm_start"] and warm > 0.0 and self._solved[divergence]:
+        if opt["warm_start"] and warm > 0.0 and self._solved[slot]:
             wp.launch(warm_scale_kernel, dim=1, inputs=[self.dt_array, float(warm), slot], outputs=[self.last_dt, self.warm_scales], device=dev)
             residual, correct = self._launches(state, kappa, divergence, warm=True)
             residual.launch()
@@ -262,20 +262,22 @@ class SolverDFSPH(SolverBase):
             kappa.zero_()
             wp.launch(remember_dt_kernel, dim=1, inputs=[self.dt_array, slot], outputs=[self.last_dt], device=dev)
             residual, correct = self._launches(state, kappa, divergence, warm=False)
-        self._solved[divergence] = True
-        check = (solve_check_kernel, [self.error_sum, self.model.fluid_count, float(tolerance), int(min_iterations),
-                                      int(opt["max_iterations"]), self.iterations, slot, self.solves, self.more])
+        self._solved[slot] = True
+
+        def check():
+            wp.launch(solve_check_kernel, dim=1, inputs=[self.error_sum, self.model.fluid_count, float(tolerance), int(min_iterations),
+                                                         int(opt["max_iterations"]), self.iterations, slot, self.solves, self.more], device=dev)
 
         def iteration():
             correct.launch()
             wp.launch(next_iteration_kernel, dim=1, inputs=[self.iterations, self.error_sum], device=dev)
             residual.launch()
-            wp.launch(check[0], dim=1, inputs=check[1], device=dev)
+            check()
 
         self.iterations.zero_()
         self.error_sum.zero_()
         residual.launch()
-        wp.launch(check[0], dim=1, inputs=check[1], device=dev)
+        check()
         wp.capture_while(self.more, iteration)
 
     def advance(self, state) -> None:
