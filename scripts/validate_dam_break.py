@@ -96,4 +96,10 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from warpsph.errors import WarpsphError
+
+    try:
+        sys.exit(main())
+    except WarpsphError as e:  # a bad --set, scene or device: one line, exit status 2, as `warpsph run`
+        print(f"{Path(__file__).name}: error: {e}", file=sys.stderr)
+        sys.exit(2)
