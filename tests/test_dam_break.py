@@ -83,8 +83,9 @@ def test_dam_break_2d_sane(front_2d):
 
 
 @pytest.mark.xfail(strict=True, reason="measured: the simulated front leads Martin & Moyce by +8 % .. +16 % at "
-                   "T <= 2.3 (r = 0.005: +10.2, +15.6, +10.0, +7.5, +11.6, +13.6, +9.8 %; r = 0.0025 the same within 2 %), "
-                   "so 4 of 7 points exceed 10 %")
+                   "T <= 2.3 (r = 0.005: +10.0, +16.1, +9.4, +7.9, +11.4, +14.1, +10.8 %; r = 0.0025 the same within 2 %), "
+                   "so 4 of 7 points exceed 10 %; SPlisHSPlasH on the same column converges to the same front, "
+                   "+8.0 .. +17.0 % at r = 0.00125 (scripts/compare_dam_break_peer.py)")
 def test_dam_break_2d_front_matches_martin_moyce(front_2d):
     """|Z_sim(T) - Z_ref(T)| / Z_ref(T) <= 10 % at every reference point with T <= 2.5."""
     rel = front_2d["rel"]
