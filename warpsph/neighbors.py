@@ -122,10 +122,13 @@ def compact_neighbors(first: int, query: wp.array(dtype=wp.vec3), points: wp.arr
     i = first + wp.tid()
     start = offsets[i]
     xi = query[i]
-    for c in range(counts[i]):
+    c = int(0)
+    c_end = counts[i]
+    while c < c_end:
         j = scratch[i * stride + c]
         indices[start + c] = j
         store_pair(xi, points[j], start + c, kp, pair_x, pair_grad, pair_w)
+        c += 1
 
 
 class NeighborList:

@@ -78,10 +78,16 @@ def shift_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), densit
     strength = float(plan[1])
     max_shift = float(plan[2])
     grad_rho = wp.vec3(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         grad_rho += ctx.mass * ctx.fluid_grad[n]
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         grad_rho += ctx.boundary_psi[ctx.boundary_indices[n]] * ctx.boundary_grad[n]
+        n += 1
     dx = wp.vec3(0.0)
     if density[i] >= surface_threshold * ctx.rest_density and density[i] <= compression_threshold * ctx.rest_density:
         dx = -(strength / ctx.rest_density) * grad_rho

@@ -145,16 +145,22 @@ def corrected_velocity_gradient(ctx: SPHContext, i: int, v: wp.array(dtype=wp.ve
     vi = v[i]
     m = wp.mat33(0.0)
     g = wp.mat33(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         vol = ctx.mass / density[j]
         m -= vol * wp.outer(ctx.fluid_x[n], ctx.fluid_grad[n])
         g += vol * wp.outer(v[j] - vi, ctx.fluid_grad[n])
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         b = ctx.boundary_indices[n]
         vol = ctx.boundary_psi[b] / ctx.rest_density
         m -= vol * wp.outer(ctx.boundary_x[n], ctx.boundary_grad[n])
         g += vol * wp.outer(wall_velocity[b] - vi, ctx.boundary_grad[n])
+        n += 1
     if ctx.dimension == 2:
         m[2, 2] = 1.0
     if wp.determinant(m) > 0.05:
@@ -172,13 +178,19 @@ def density_rate(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.arra
     normal part that alternates with the row's spacing 2r."""
     vi = v[i]
     rate = float(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         rate += ctx.mass * wp.dot(vi - v[j], ctx.fluid_grad[n])
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         b = ctx.boundary_indices[n]
         g = ctx.boundary_grad[n]
         rate += ctx.boundary_psi[b] * wp.dot(vi - ctx.boundary_motion_velocity[b], g)
+        n += 1
     return rate
 
 
@@ -191,14 +203,20 @@ def curl_velocity(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.arr
     """
     vi = v[i]
     c = wp.vec3(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         g = ctx.fluid_grad[n]
         c += (ctx.mass / density[j]) * wp.cross(vi - v[j], g)
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         b = ctx.boundary_indices[n]
         g = ctx.boundary_grad[n]
         c += (ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(vi - ctx.boundary_velocity[b], g)
+        n += 1
     return c
 
 
@@ -216,9 +234,12 @@ def gradient_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), f: wp.array(dty
     """<grad f>_i = sum_j V_j (f_j - f_i) gradW_ij (fluid neighbours only)."""
     i = wp.tid()
     g = wp.vec3(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         g += ((ctx.mass / density[j]) * (f[j] - f[i])) * ctx.fluid_grad[n]
+        n += 1
     grad[i] = g
 
 
@@ -235,9 +256,12 @@ def divergence_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(d
     """<div v>_i = sum_j V_j (v_j - v_i) . gradW_ij (fluid neighbours only)."""
     i = wp.tid()
     d = float(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         d += (ctx.mass / density[j]) * wp.dot(v[j] - v[i], ctx.fluid_grad[n])
+        n += 1
     div[i] = d
 
 

@@ -13,8 +13,11 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: ha
 def boundary_volume_kernel(offsets: wp.array(dtype=int), pair_w: wp.array(dtype=float), kp: KernelParams, volumes: wp.array(dtype=float)):
     b = wp.tid()
     s = cubic_w(0.0, kp)
-    for n in range(offsets[b], offsets[b + 1]):
+    n = offsets[b]
+    n_end = offsets[b + 1]
+    while n < n_end:
         s += pair_w[n]
+        n += 1
     volumes[b] = 1.0 / s
 
 

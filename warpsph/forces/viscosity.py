@@ -47,7 +47,9 @@ def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
     eps = 0.01 * ctx.kp.h * ctx.kp.h
     visc = 2.0 * float(ctx.dimension + 2) * nu
     a = wp.vec3(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         xij = ctx.fluid_x[n]
         vij = vi - v[j]
@@ -55,13 +57,17 @@ def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         r2 = wp.dot(xij, xij)
         a += (visc * vol * wp.dot(vij, xij) / (r2 + eps)) * ctx.fluid_grad[n]
         a -= (xsph_rate * vol * ctx.fluid_w[n]) * vij
+        n += 1
     if visc > 0.0:
-        for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n = ctx.boundary_offsets[i]
+        n_end = ctx.boundary_offsets[i + 1]
+        while n < n_end:
             b = ctx.boundary_indices[n]
             xib = ctx.boundary_x[n]
             vib = vi - wall_velocity[b]
             vol = ctx.boundary_psi[b] / ctx.rest_density
             a += (visc * ctx.boundary_noslip[b] * vol * wp.dot(vib, xib) / (wp.dot(xib, xib) + eps)) * ctx.boundary_grad[n]
+            n += 1
     accel[i] = accel[i] + a
 
 
@@ -95,7 +101,9 @@ def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dt
     lap = wp.vec3(0.0)
     moment = float(0.0)
     a = wp.vec3(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         xij = ctx.fluid_x[n]
         vol = ctx.mass / density[j]
@@ -103,13 +111,17 @@ def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dt
         lap += w * (v[j] - vi + gi * xij)
         moment += w * wp.dot(xij, xij)
         a += (xsph_rate * vol * ctx.fluid_w[n]) * (v[j] - vi)
+        n += 1
     if nu > 0.0:
-        for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n = ctx.boundary_offsets[i]
+        n_end = ctx.boundary_offsets[i + 1]
+        while n < n_end:
             b = ctx.boundary_indices[n]
             xib = ctx.boundary_x[n]
             w = laplacian_weight(xib, ctx.boundary_grad[n], ctx.boundary_psi[b] / ctx.rest_density, eps)
             lap += w * (wall_velocity[b] - vi + gi * xib)
             moment += w * wp.dot(xib, xib)
+            n += 1
         if moment > 0.0:
             a += (nu * 2.0 * float(ctx.dimension) / moment) * lap
     accel[i] = accel[i] + a
@@ -121,11 +133,14 @@ def scatter_fluid_velocity_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), w
     """weighted_b += v_i W_ib, weight_b += W_ib over every fluid-boundary pair (from the fluid side)."""
     i = wp.tid()
     vi = v[i]
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         b = ctx.boundary_indices[n]
         w = ctx.boundary_w[n]
         wp.atomic_add(weighted, b, w * vi)
         wp.atomic_add(weight, b, w)
+        n += 1
 
 
 @wp.kernel

@@ -50,9 +50,12 @@ def vorticity_location(ctx: SPHContext, i: int, omega_norm: wp.array(dtype=float
     """eta_i = <grad |omega|>_i = sum_j V_j (|omega_j| - |omega_i|) gradW_ij [1/(s m)] (fluid neighbours)."""
     ni = omega_norm[i]
     eta = wp.vec3(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         eta += ((ctx.mass / density[j]) * (omega_norm[j] - ni)) * ctx.fluid_grad[n]
+        n += 1
     return eta
 
 
@@ -128,15 +131,21 @@ def spin_terms(ctx: SPHContext, i: int, omega: wp.array(dtype=wp.vec3), density:
     vi = ctx.mass / density[i]
     c = wp.vec3(0.0)
     s = wp.vec3(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         vol = 0.5 * (vi + ctx.mass / density[j])
         wj = omega[j]
         c += vol * wp.cross(ctx.fluid_grad[n], wi + wj)
         s += (vol * ctx.fluid_w[n]) * (wj - wi)
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         b = ctx.boundary_indices[n]
         c += (ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(ctx.boundary_grad[n], wi + ctx.boundary_angular_velocity[b])
+        n += 1
     return c, s
 
 

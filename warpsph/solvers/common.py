@@ -12,10 +12,16 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: ha
 def density_sum(ctx: SPHContext, i: int) -> float:
     """rho_i = sum_j m_j W_ij (self included) + sum_b rho0 V_b W_ib over this step's pairs [kg/m^3]."""
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         rho += ctx.mass * ctx.fluid_w[n]
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         rho += ctx.boundary_psi[ctx.boundary_indices[n]] * ctx.boundary_w[n]
+        n += 1
     return rho
 
 
@@ -36,10 +42,16 @@ def refresh_pairs_density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=
         return
     i = first + wp.tid()
     xi = x[i]
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         store_pair(xi, x[ctx.fluid_indices[n]], n, ctx.kp, ctx.fluid_x, ctx.fluid_grad, ctx.fluid_w)
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         store_pair(xi, ctx.boundary_position[ctx.boundary_indices[n]], n, ctx.kp, ctx.boundary_x, ctx.boundary_grad, ctx.boundary_w)
+        n += 1
     density[i] = density_sum(ctx, i)
 
 

@@ -42,15 +42,21 @@ def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: 
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     sum_grad = wp.vec3(0.0)
     sum_sq = float(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         rho += ctx.mass * ctx.fluid_w[n]
         g = ctx.mass * ctx.fluid_grad[n]
         sum_grad += g
         sum_sq += wp.dot(g, g)
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         b = ctx.boundary_indices[n]
         rho += ctx.boundary_psi[b] * ctx.boundary_w[n]
         sum_grad += ctx.boundary_psi[b] * ctx.boundary_grad[n]
+        n += 1
     denom = wp.dot(sum_grad, sum_grad) + sum_sq
     f = float(0.0)
     if denom > 1.0e-9:
@@ -132,12 +138,18 @@ def dfsph_correct_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3)
     dt = step_dt(dt_array)
     ki = kappa_step[i]
     dv = wp.vec3(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         dv += (ctx.mass * (ki + kappa_step[j])) * ctx.fluid_grad[n]
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         b = ctx.boundary_indices[n]
         dv += (ctx.boundary_psi[b] * ki) * ctx.boundary_grad[n]
+        n += 1
     v[i] = v[i] - dt * dv
     kappa[i] = kappa[i] + ki
 

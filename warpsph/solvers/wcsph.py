@@ -38,13 +38,19 @@ def pressure_accel_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
     i = first + wp.tid()
     pi = pressure[i] / (density[i] * density[i])
     a = wp.vec3(0.0)
-    for n in range(ctx.fluid_offsets[i], ctx.fluid_offsets[i + 1]):
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
         j = ctx.fluid_indices[n]
         pj = pressure[j] / (density[j] * density[j])
         a -= (ctx.mass * (pi + pj)) * ctx.fluid_grad[n]
-    for n in range(ctx.boundary_offsets[i], ctx.boundary_offsets[i + 1]):
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
         b = ctx.boundary_indices[n]
         a -= (ctx.boundary_psi[b] * pi) * ctx.boundary_grad[n]
+        n += 1
     accel[i] = accel[i] + a
 
 
