@@ -121,3 +121,41 @@ def test_dam_break_3d_stays_finite_and_inside(solver):
     assert summary.max_density_error < 0.05
     assert x[:, 0].max() > -0.5
     assert np.linalg.norm(f["velocity"], axis=1).max() < 10.0
+
+
+def test_peer_comparison_builds_the_same_column_for_splishsplash(tmp_path):
+    """scripts/compare_dam_break_peer.py hands SPlisHSPlasH the scene's column: its fluid block, widened
+    by r, fills the same lattice (centres r .. a - r: 25 x 50 at r = 0.005, as warpsph's 1250), the tank
+    surface lies r outside warpsph's wall (where warpsph's first boundary layer sits), the kinematic
+    viscosity acts on the walls too (no-slip), and the DFSPH tolerances are in percent (0.05 % = 0.0005).
+    A scene the comparison cannot mirror (free-slip walls) is refused with a WarpsphError."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        from compare_dam_break_peer import peer_scene
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    from warpsph.errors import WarpsphError
+
+    r = R2D
+    scene = load_scene(ROOT / "scenes" / "dam_break_2d.toml", overrides=[f"simulation.particle_radius={r}"])
+    peer = peer_scene(scene, str(tmp_path))
+    config, block, box = peer["Configuration"], peer["FluidBlocks"][0], peer["RigidBodies"][0]
+    assert config["sim2D"] and config["particleRadius"] == r
+    assert config["DFSPH"]["maxError"] == pytest.approx(0.05) and config["DFSPH"]["maxErrorV"] == pytest.approx(0.1)
+    assert config["cflMaxTimeStepSize"] == scene.simulation.dt_max and config["cflFactor"] == scene.simulation.cfl
+    lo, hi = np.array(block["start"][:2]), np.array(block["end"][:2])
+    np.testing.assert_allclose(lo, [-r, -r])
+    np.testing.assert_allclose(hi, [A + r, 2 * A + r])
+    centres = [np.arange(lo[k] + 2 * r, hi[k] - 2 * r + 1e-9, 2 * r) for k in range(2)]  # SPlisHSPlasH fills start + 2r .. end - 2r
+    assert [len(c) for c in centres] == [25, 50]
+    np.testing.assert_allclose(centres[0][[0, -1]], [r, A - r])
+    centre, size = np.array(box["translation"][:2]), np.array(box["scale"][:2])
+    np.testing.assert_allclose(centre - size / 2, [-r, -r])
+    np.testing.assert_allclose(centre + size / 2, [2.0 + r, 1.0 + r])
+    viscosity = peer["Materials"][0]["Standard viscosity"]
+    assert viscosity["viscosity"] == viscosity["viscosityBoundary"] == scene.fluid.viscosity > 0
+    free_slip = load_scene(ROOT / "scenes" / "dam_break_2d.toml", overrides=['walls[0].slip="free-slip"'])
+    with pytest.raises(WarpsphError, match="no-slip"):
+        peer_scene(free_slip, str(tmp_path))
