@@ -225,8 +225,8 @@ class NeighborList:
                 break
             self.stride = int(largest * 1.25) + 1  # rare: a compressed region; query again with room
             self.scratch = None
-        if self.indices.shape[0] < self.total:
-            self._allocate_pairs(int(self.total * 1.25) + 16)
+        if self.indices.shape[0] < self.total:  # at least double: a wall list grows from 0 as the fluid reaches the wall
+            self._allocate_pairs(max(int(self.total * 1.25) + 16, 2 * self.indices.shape[0]))
 
     def build_grid(self, points: wp.array) -> None:
         """The hash grid of `points` (before a captured `search_on_device`, which reads it)."""
