@@ -140,21 +140,24 @@ def main() -> int:
     ap.add_argument("--peer-radius", type=float, nargs="+", default=[0.005, 0.0025, 0.00125],
                     help="SPlisHSPlasH radii [m]; it needs r <= 0.0025 to converge on this column")
     ap.add_argument("--t-max", type=float, default=2.5, help="largest non-dimensional time T compared")
+    ap.add_argument("--plot", help="write a PNG of every Z(T) against the reference (matplotlib, extra `plot`)")
     a = ap.parse_args()
     if a.radius <= 0 or a.t_max <= 0 or any(r <= 0 for r in a.peer_radius):
         raise WarpsphError("--radius, --peer-radius and --t-max must be > 0")
     first = read_reference("martin_moyce_1952_front")["T"].min()
     if a.t_max < first:
         raise WarpsphError(f"--t-max {a.t_max}: the first reference point is at T = {first}")
-    columns = []
+    columns, curves = [], []
     t0 = time.perf_counter()
     T, Z, sim, _ = front_history(a.radius, a.t_max, "dfsph")
     columns.append((f"warpsph r={a.radius:g}", compare(T, Z, a.t_max)))
+    curves.append((f"warpsph, r = {a.radius:g} m", T, Z))
     print(f"warpsph: r = {a.radius:g} m, {sim.model.fluid_count} fluid particles, {sim.step_count} steps, "
           f"{time.perf_counter() - t0:.1f} s wall")
     for r in a.peer_radius:
         T, Z, res = peer_front(r, a.t_max)
         columns.append((f"peer r={r:g}", compare(T, Z, a.t_max)))
+        curves.append((f"SPlisHSPlasH, r = {r:g} m", T, Z))
         print(f"peer=splishsplash: r = {r:g} m, {res['fluid_particles']} fluid particles, {res['steps']} steps, "
               f"{res['wall_s']:.1f} s wall")
     t_ref, z_ref = columns[0][1][0], columns[0][1][1]
@@ -164,7 +167,34 @@ def main() -> int:
         print(f"  {t:5.3f}  {z:5.3f}  {cells}")
     for name, c in columns:
         print(f"{name}: error {100 * c[3].min():+.1f} .. {100 * c[3].max():+.1f} % over {len(t_ref)} points with T <= {a.t_max}")
+    if a.plot:
+        plot(curves, a.t_max, a.plot)
+        print(f"wrote {a.plot}")
     return 0
+
+
+def plot(curves, t_max: float, path: str) -> None:
+    """Z(T) of each run (lines) and Martin & Moyce's points, with the +-10 % band around the data."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ref = read_reference("martin_moyce_1952_front")
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for name, T, Z in curves:
+        ax.plot(T, Z, "-" if name.startswith("warpsph") else "--", lw=2 if name.startswith("warpsph") else 1.2, label=name)
+    for s in np.unique(ref["series"]):
+        m = ref["series"] == s
+        ax.errorbar(ref["T"][m], ref["Z"][m], yerr=0.1 * ref["Z"][m], fmt="o", ms=4, capsize=2,
+                    label=s.replace("MartinMoyce1952_n2eq2_", "Martin & Moyce, ") + " (+-10 %)")
+    ax.set_xlabel("T = t sqrt(2g/a)")
+    ax.set_ylabel("Z = z / a")
+    ax.set_xlim(0, t_max)
+    ax.set_ylim(0.9, 1.1 * max(float(np.interp(t_max, T, Z)) for _, T, Z in curves))
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
 
 
 if __name__ == "__main__":
