@@ -232,3 +232,54 @@ def test_nothing_is_allocated_or_read_back_while_the_step_is_captured(case, monk
     steps(sim, 5)
     assert sim.solver.graph_captures == 1
     assert during == []
+
+
+
+@pytest.mark.parametrize("graph", ["off", "on"])
+def test_a_step_after_a_frame_refresh_reuses_its_lists(graph, monkeypatch, tmp_path):
+    """A frame's `fluid_numpy()` (refresh) builds the solver's lists at the current positions; the next step
+    starts from exactly those positions, so it skips its own search and compaction (`reuse_neighbors`).
+    The state and the refreshed fields must equal, bit for bit (to round-off on a GPU), a run whose steps
+    all search. A step after a reorder (every simulation.reorder_interval = 10 steps), set_fluid_numpy
+    or load_checkpoint must search again. And the reusing step must read the refresh's lists: zeroing their
+    gradients changes its result."""
+    case = "cavity-shifting"
+    plain, reusing = make(case, graph), make(case, graph)
+    flags = []
+    solver_step = reusing.solver.step
+
+    def spy(state, *, dt_limit=math.inf, reuse_neighbors=False):
+        flags.append(reuse_neighbors)
+        return solver_step(state, dt_limit=dt_limit, reuse_neighbors=reuse_neighbors)
+
+    monkeypatch.setattr(reusing.solver, "step", spy)
+    for _ in range(12):
+        steps(plain, 1)
+        plain_fields = plain.fluid_numpy()
+        plain._lists_built_at = None  # its next step searches
+        steps(reusing, 1)
+        reusing_fields = reusing.fluid_numpy()
+        if EXACT:
+            for key in ("density", "vorticity"):
+                np.testing.assert_array_equal(reusing_fields[key], plain_fields[key], err_msg=key)
+    assert flags == [False] + [True] * 9 + [False, True], flags  # the step from step_count 10 reorders first
+    assert_same_state(plain, reusing)
+    if graph == "on":
+        assert reusing.solver.graph_replays >= 10
+    reusing.solver.fluid_neighbors.pair_grad.zero_()  # both refreshed at the loop's end, same state
+    steps(plain, 1)
+    steps(reusing, 1)
+    assert flags[-1] is True
+    dv = np.abs(plain.fluid_numpy(refresh=False)["velocity"] - reusing.fluid_numpy(refresh=False)["velocity"]).max()
+    assert dv > 1e-3, "the reusing step did not read the refreshed lists"
+    x = reusing.fluid_numpy()["position"]
+    reusing.set_fluid_numpy(position=x + np.array([1e-4, 0.0, 0.0]))
+    steps(reusing, 1)
+    assert flags[-1] is False, "a step after set_fluid_numpy(position=...) must search"
+    reusing.save_checkpoint(tmp_path / "c.npz")
+    reusing.fluid_numpy()
+    steps(reusing, 1)  # saving moved nothing: reuses
+    reusing.fluid_numpy()
+    reusing.load_checkpoint(tmp_path / "c.npz")
+    steps(reusing, 1)
+    assert flags[-2:] == [True, False], "a step after load_checkpoint must search"

@@ -118,6 +118,8 @@ class Simulation:
         self.frame_diagnostics: list[dict] = []
         self._curl = wp.zeros(self.model.fluid_count, dtype=wp.vec3, device=self.device)
         self._iterations = [0, 0, 0]  # steps, pressure iterations, divergence iterations since the last frame
+        self._edits = 0  # position or order changes besides steps (set_fluid_numpy, reorder, checkpoint load)
+        self._lists_built_at = None  # (step_count, _edits) when refresh_fields built the solver's lists
 
     # --- stepping -----------------------------------------------------------------------------
     def step(self, *, dt_limit: float = math.inf):
@@ -126,8 +128,11 @@ class Simulation:
         if interval and self.step_count % interval == 0:
             self._reorder()
         self.model.move_boundaries(self.time)  # kinematic obstacles at the start of the step
+        # a frame's refresh_fields built the lists at exactly these positions: the step need not search again
+        reuse = self._lists_built_at == (self.step_count, self._edits)
+        self._lists_built_at = None
         try:
-            info = self.solver.step(self.state, dt_limit=dt_limit)
+            info = self.solver.step(self.state, dt_limit=dt_limit, reuse_neighbors=reuse)
         except SimulationError as e:
             if e.step is None:
                 raise SimulationError(e.reason, step=self.step_count, time=self.time) from None
@@ -144,13 +149,18 @@ class Simulation:
             m = self.model
             perm = cell_order(self.state.position, lo=m.domain_lo, hi=m.domain_hi, cell=m.support_radius, device=self.device)
             self.state.reorder(perm)
+            self._edits += 1
 
     # --- analysis -----------------------------------------------------------------------------
     def refresh_fields(self) -> None:
-        """Recompute neighbours, density and <curl v> at the current positions (for output)."""
+        """Recompute neighbours, density and <curl v> at the current positions (for output). The next step
+        starts from these positions, so it reuses the lists instead of searching again, unless positions or
+        order change first through set_fluid_numpy, a reorder or load_checkpoint (write `state` arrays
+        directly only through those)."""
         s = self.solver
         self.model.move_boundaries(self.time)
         s.update_neighbors(self.state)
+        self._lists_built_at = (self.step_count, self._edits)
         s.compute_density(self.state)
         wp.launch(curl_velocity_kernel, dim=self.model.fluid_count,
                   inputs=[s.ctx, self.state.position, self.state.velocity, self.state.density], outputs=[self._curl], device=self.device)
@@ -183,6 +193,7 @@ class Simulation:
         """Overwrite fluid fields from arrays in particle-id order: velocity=(n,3) [m/s], position=(n,3) [m],
         angular_velocity=(n,3) [rad/s] (micropolar only)."""
         names = {"velocity": "velocity", "position": "position", "angular_velocity": "angular_velocity"}
+        self._edits += 1
         order = self._order()
         n = self.model.fluid_count
         for key, value in arrays.items():
@@ -206,7 +217,9 @@ class Simulation:
         """Resume from a checkpoint of the same scene written by `save_checkpoint`."""
         from .io.checkpoint import load_checkpoint
 
+        self._edits += 1
         load_checkpoint(self, path)
+        self._edits += 1
 
     def diagnostics(self) -> dict:
         """Diagnostics of the current state (METHODS.md), refreshed at the current positions."""

@@ -45,7 +45,9 @@ class SolverBase:
     step: the neighbour search at the lists' current sizes on hash grids built just before the replay,
     then `advance` unless a list overflowed (`wp.capture_if`). After the step one small report (dt,
     max|v|, blow-up counts, iterations, errors, overflow) is read; an overflowed step is redone
-    eagerly, where the search grows the lists. What the graph bakes in besides array addresses (the
+    eagerly, where the search grows the lists. A step after a frame's refresh (`Simulation.refresh_fields`,
+    at the same positions) skips the search and the compaction (`search_needed`, a device condition in
+    the graph). What the graph bakes in besides array addresses (the
     scene's cfl, dt limits, gravity, the plug-ins' coefficients) is fixed for a simulation's life.
     """
 
@@ -82,6 +84,8 @@ class SolverBase:
         self.solves = wp.zeros(4, dtype=wp.float64, device=dev)  # iterations, error of the density solve, then the divergence solve
         self.report = wp.zeros(REPORT_OVERFLOW + 1, dtype=wp.float64, device=dev)
         self.search_ok = wp.ones(1, dtype=int, device=dev)
+        self.search_needed = wp.ones(1, dtype=int, device=dev)  # 0: this step reuses lists built at its start positions
+        self._reuse_lists = False  # host copy of search_needed == 0, during a step
         self.gate_open = wp.ones(1, dtype=int, device=dev)
         if graph not in GRAPH_MODES:
             raise ValueError(f"graph must be one of {', '.join(GRAPH_MODES)}, not {graph!r}")
@@ -126,9 +130,16 @@ class SolverBase:
                 setattr(self.ctx, name, value)
 
     def compact_neighbors(self, state) -> None:
-        """The device half of the neighbour build: CSR entries and pair data (`NeighborList.compact`)."""
-        self.fluid_neighbors.compact(state.position, state.position)
-        self.boundary_neighbors.compact(state.position, self.model.boundary_position)
+        """The device half of the neighbour build: CSR entries and pair data (`NeighborList.compact`);
+        skipped in a step that reuses lists built at its start positions (`step(reuse_neighbors=True)`)."""
+        def compact():
+            self.fluid_neighbors.compact(state.position, state.position)
+            self.boundary_neighbors.compact(state.position, self.model.boundary_position)
+
+        if self._capturing:
+            wp.capture_if(self.search_needed, compact)
+        elif not self._reuse_lists:
+            compact()
 
     def refresh_pairs(self, state, gate: wp.array | None = None) -> None:
         """After a small move of the fluid (a particle-shifting pass): this step's pairs' x_ij, gradW_ij,
@@ -201,9 +212,18 @@ class SolverBase:
         `step_report_kernel` into `report`."""
         raise NotImplementedError
 
-    def step(self, state, *, dt_limit: float = math.inf) -> StepInfo:
-        """Advance `state` by one adaptive step no longer than dt_limit [s]."""
+    def step(self, state, *, dt_limit: float = math.inf, reuse_neighbors: bool = False) -> StepInfo:
+        """Advance `state` by one adaptive step no longer than dt_limit [s]. reuse_neighbors: the lists were
+        built (`update_neighbors`) at exactly these positions and order, so the step's search is skipped."""
         self.dt_limit_array.fill_(float(dt_limit))
+        self._reuse_lists = bool(reuse_neighbors)
+        self.search_needed.fill_(0 if reuse_neighbors else 1)
+        try:
+            return self._step(state)
+        finally:
+            self._reuse_lists = False
+
+    def _step(self, state) -> StepInfo:
         if self.graph_mode != "on":
             self._eager_step(state)
             return self._read_report()
@@ -222,6 +242,7 @@ class SolverBase:
             report = self.report.numpy()
         if report[REPORT_OVERFLOW] != 0.0:  # a neighbour list outgrew its arrays: nothing was stepped
             self.graph_overflows += 1
+            self._reuse_lists = False  # (a skipped search cannot overflow; search anyway)
             self._eager_step(state)  # grows the lists (new addresses: captured again two steps on)
             return self._read_report()
         self.graph_replays += 1
@@ -235,8 +256,9 @@ class SolverBase:
             self.boundary_neighbors.build_grid(self.model.boundary_position)
 
     def _eager_step(self, state) -> None:
-        with self.timers.phase("neighbors"):
-            self.search_neighbors(state)
+        if not self._reuse_lists:
+            with self.timers.phase("neighbors"):
+                self.search_neighbors(state)
         self.advance(state)
 
     def _fingerprint(self, state) -> tuple:
@@ -254,11 +276,14 @@ class SolverBase:
         the neighbour search at the current list sizes, then, unless a list overflowed (`ok`), `advance`."""
         m = self.model
 
-        def step_body():
-            wp.launch(begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
+        def search():
             self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report, slot=REPORT_OVERFLOW)
             self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
                                                      slot=REPORT_OVERFLOW)
+
+        def step_body():
+            wp.launch(begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
+            wp.capture_if(self.search_needed, search)
             wp.capture_if(self.search_ok, lambda: self.advance(state))
 
         self._capturing = True
