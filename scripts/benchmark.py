@@ -9,7 +9,7 @@ integrate, output). Compare with ../shared/peers/splishsplash_dambreak.py on the
   python ../shared/peers/splishsplash_dambreak.py --radius 0.025 --vorticity none
 
 Kernel compilation is excluded (one step of a coarse copy of the scene runs first; Warp caches kernels).
-On the CPU, scenes of 16,384 fluid particles or more split their per-particle kernels over the cores
+On the CPU, scenes of 8,000 fluid particles or more split their per-particle kernels over the cores
 (warpsph/parallel.py); WARPSPH_CPU_THREADS=1 times the serial code.
 """
 from __future__ import annotations

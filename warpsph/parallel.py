@@ -10,9 +10,12 @@ there the launch is one range.
 
 Measured on the 2-core CPU: a neighbour-loop kernel over 64,000 particles ran 1.79 x faster on two
 threads, over 8,000 particles 1.19 x (waking the second thread costs a fixed fraction of a
-millisecond); the whole 3D dam break step was 1.45 x faster at 64,000 fluid particles (370.6 against
-537.0 ms per step, run back to back) and not faster at 8,000 (76.6 against 75.4 ms), so fewer than
-`MIN_PARALLEL_PARTICLES` particles run in one range.
+millisecond). Whole 3D dam break steps, two threads eager against one thread replaying the step graph
+(December 2026, pairs run back to back; this VM's thread wake-ups vary, so the two-thread times
+scatter): 4,096 fluid particles 36.0 / 29.1 against 27.1 / 27.9 ms; 5,832: 55.5 / 56.7 against 39.8 /
+40.4; 6,859: 62.9 / 56.5 / 36.6 / 42.0 against 47.9 / 48.1 / 46.8 / 46.2; 8,000: two threads faster in
+8 of 9 pairs (median 42.1 against 53.6 ms); 10,648: 60.1 / 63.2 against 72.6 / 71.7; 12,167: 58.7 /
+63.0 against 82.9 / 81.6. So scenes of fewer than `MIN_PARALLEL_PARTICLES` particles run in one range.
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ import warp as wp
 
 from .errors import WarpsphError
 
-MIN_PARALLEL_PARTICLES = 16384  # below this a launch runs as one range (the hand-off costs more than it saves)
+MIN_PARALLEL_PARTICLES = 8000  # below this a launch runs as one range (the hand-off costs more than it saves)
 REDUCTION_SLOTS = 16  # slots of a per-range reduction array (at most this many ranges)
 
 
