@@ -229,6 +229,39 @@ def test_nothing_is_allocated_or_read_back_while_the_step_is_captured(case, monk
     for name in ("synchronize", "synchronize_device", "synchronize_stream"):  # a host wait inside a CUDA capture is an error
         record(wp, name)
     record(wp.array, "numpy")  # a read during a capture would see data the capture has not produced
+    # inside a conditional body (capture_if / capture_while) CUDA allows no allocation node, and Warp's
+    # device scan allocates its scratch: no scan may run there
+    depth = [0]
+
+    def conditional(name):
+        original = getattr(wp, name)
+
+        def wrapped(condition, *bodies, **kwargs):
+            def inside(body):
+                if not callable(body):
+                    return body
+
+                def run(*a, **k):
+                    depth[0] += 1
+                    try:
+                        return body(*a, **k)
+                    finally:
+                        depth[0] -= 1
+                return run
+            return original(condition, *[inside(b) for b in bodies], **{k: inside(v) for k, v in kwargs.items()})
+
+        monkeypatch.setattr(wp, name, wrapped)
+
+    for name in ("capture_if", "capture_while"):
+        conditional(name)
+    scan = wp.utils.array_scan
+
+    def scan_outside_conditionals(*args, **kwargs):
+        if sim.solver._capturing and depth[0]:
+            during.append("array_scan in a conditional body")
+        return scan(*args, **kwargs)
+
+    monkeypatch.setattr(wp.utils, "array_scan", scan_outside_conditionals)
     steps(sim, 5)
     assert sim.solver.graph_captures == 1
     assert during == []

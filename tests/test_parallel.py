@@ -17,6 +17,11 @@ def test_ranges_cover_the_particles_once(monkeypatch):
     assert len(ranges) == 3 and ranges[0][0] == 0
     assert all(a + n == b for (a, n), (b, _) in zip(ranges, ranges[1:])) and sum(n for _, n in ranges) == 100_000
     assert particle_ranges(parallel.MIN_PARALLEL_PARTICLES - 1, "cpu") == [(0, parallel.MIN_PARALLEL_PARTICLES - 1)]
+    monkeypatch.setenv("WARPSPH_CPU_THREADS", "16")  # many cores: no range smaller than half the threshold
+    half = parallel.MIN_PARALLEL_PARTICLES // 2
+    for n, count in ((parallel.MIN_PARALLEL_PARTICLES, 2), (5 * half + 1, 5), (100 * half, 16)):
+        ranges = particle_ranges(n, "cpu")
+        assert len(ranges) == count and min(c for _, c in ranges) >= half and sum(c for _, c in ranges) == n, n
     monkeypatch.setenv("WARPSPH_CPU_THREADS", "1")
     assert particle_ranges(100_000, "cpu") == [(0, 100_000)]
     for bad in ("two", "0"):

@@ -225,24 +225,34 @@ class NeighborList:
                 break
             self.stride = int(largest * 1.25) + 1  # rare: a compressed region; query again with room
             self.scratch = None
-        if self.indices.shape[0] < self.total:  # at least double: a wall list grows from 0 as the fluid reaches the wall
-            self._allocate_pairs(max(int(self.total * 1.25) + 16, 2 * self.indices.shape[0]))
+        if self.indices.shape[0] < self.total:
+            capacity = int(self.total * 1.25) + 16
+            if self.indices.shape[0] < 4 * n:  # a sparse list (a wall list as the fluid reaches the wall): at least double
+                capacity = max(capacity, 2 * self.indices.shape[0])
+            self._allocate_pairs(capacity)
 
     def build_grid(self, points: wp.array) -> None:
         """The hash grid of `points` (before a captured `search_on_device`, which reads it)."""
         if not self._empty:
             self.grid.build(points, self.cell)
 
-    def search_on_device(self, query: wp.array, points: wp.array, *, ok: wp.array, overflow: wp.array, slot: int) -> None:
+    def search_on_device(self, query: wp.array, points: wp.array, *, ok: wp.array, overflow: wp.array, slot: int,
+                         query_needed: wp.array | None = None) -> None:
         """`search` on the grid `build_grid` made, with the current stride and pair capacity and no host
         read (capturable): a list that does not fit sets ok[0] = 0 and overflow[slot] = 1
-        (`neighbor_capacity_kernel`) instead of growing. (The grid is built outside a captured step: on
-        CUDA, Warp's grid update copies the grid's description from one host buffer shared by every
-        grid, so two grids rebuilt inside one graph would both read the last one's at replay.)"""
+        (`neighbor_capacity_kernel`) instead of growing. With `query_needed` (int array) the grid query
+        runs only while query_needed[0] != 0; otherwise the counts of the last search stand (the scan
+        stays outside the condition: on CUDA it allocates scratch, which a conditional body may not).
+        (The grid is built outside a captured step: on CUDA, Warp's grid update copies the grid's
+        description from one host buffer shared by every grid, so two grids rebuilt inside one graph
+        would both read the last one's at replay.)"""
         if self._empty:
             return
         n = query.shape[0]
-        self._query(query, points)
+        if query_needed is None:
+            self._query(query, points)
+        else:
+            wp.capture_if(query_needed, lambda: self._query(query, points))
         wp.utils.array_scan(self.counts[:n], self.offsets[1:], inclusive=True)
         wp.launch(neighbor_capacity_kernel, dim=1, inputs=[self.largest, self.offsets, n, self.stride, self.indices.shape[0], int(slot)],
                   outputs=[ok, overflow], device=self.device)

@@ -91,9 +91,10 @@ def serial_launches():
 
 def particle_ranges(n: int, device) -> list[tuple[int, int]]:
     """(first, count) ranges covering particles [0, n): one on CUDA, for small n or in `serial_launches`,
-    else one per CPU thread."""
+    else one per CPU thread, each of at least MIN_PARALLEL_PARTICLES / 2 particles."""
     parallel = wp.get_device(device).is_cpu and n >= MIN_PARALLEL_PARTICLES and not getattr(_serial, "depth", 0)
-    threads = cpu_threads() if parallel else 1
+    # each range keeps at least half the threshold (measured on 2 cores; more cores get as many ranges as that allows)
+    threads = min(cpu_threads(), max(1, n // max(1, MIN_PARALLEL_PARTICLES // 2))) if parallel else 1
     bounds = [n * k // threads for k in range(threads + 1)]
     return [(bounds[k], bounds[k + 1] - bounds[k]) for k in range(threads)]
 

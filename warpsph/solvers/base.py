@@ -237,7 +237,8 @@ class SolverBase:
                 self._eager_step(state)
                 return self._read_report()
         with self.timers.phase("step graph"):
-            self._build_grids(state)
+            if not self._reuse_lists:  # (a reusing step queries no grid)
+                self._build_grids(state)
             wp.capture_launch(self._graph)
             report = self.report.numpy()
         if report[REPORT_OVERFLOW] != 0.0:  # a neighbour list outgrew its arrays: nothing was stepped
@@ -276,14 +277,12 @@ class SolverBase:
         the neighbour search at the current list sizes, then, unless a list overflowed (`ok`), `advance`."""
         m = self.model
 
-        def search():
-            self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report, slot=REPORT_OVERFLOW)
-            self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
-                                                     slot=REPORT_OVERFLOW)
-
         def step_body():
             wp.launch(begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
-            wp.capture_if(self.search_needed, search)
+            self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report,
+                                                  slot=REPORT_OVERFLOW, query_needed=self.search_needed)
+            self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
+                                                     slot=REPORT_OVERFLOW, query_needed=self.search_needed)
             wp.capture_if(self.search_ok, lambda: self.advance(state))
 
         self._capturing = True
