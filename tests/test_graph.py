@@ -104,6 +104,32 @@ def test_a_reallocated_neighbour_list_is_captured_again():
     assert_same_state(eager, graph)
 
 
+
+def test_recorded_solver_launches_follow_reallocated_lists():
+    """DFSPH keeps its recorded residual and correction launches from step to step while the arrays they
+    read stay in place (`SolverDFSPH._launches`; the SPH context struct is passed live, so new list
+    arrays reach the records). A run must equal, bit for bit, one whose records are made afresh for
+    every solve: through warm starts (the record's warm flag is reset before each warm pass) and after
+    the lists are reallocated (their pair arrays shrunk mid-run, so the next search grows them at new
+    addresses)."""
+    cached, fresh = make("micropolar", "off"), make("micropolar", "off")
+    fresh_launches = fresh.solver._launches
+
+    def uncached(*args, **kwargs):
+        fresh.solver._launch_cache.clear()
+        return fresh_launches(*args, **kwargs)
+
+    fresh.solver._launches = uncached
+    steps(cached, 3), steps(fresh, 3)
+    assert len(cached.solver._launch_cache) >= 2  # the warm and cold records of both solves
+    before = cached.solver.fluid_neighbors.pair_grad.ptr
+    for sim in (cached, fresh):
+        sim.solver.fluid_neighbors._allocate_pairs(1)
+        sim.solver.boundary_neighbors._allocate_pairs(1)
+    steps(cached, 5), steps(fresh, 5)
+    assert cached.solver.fluid_neighbors.pair_grad.ptr != before
+    assert_same_state(cached, fresh)
+
 def test_a_neighbour_list_that_overflows_inside_the_graph_redoes_the_step():
     """The captured search runs at the lists' sizes of the capture. Squeezing the fluid to 0.7 x its
     extent mid-run (about 3 x the neighbours per particle, beyond the scratch stride) makes it overflow:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles, slot_sum
+from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles, particle_ranges, slot_sum
 from ..params import Param
 from ..sph import SPHContext, cubic_w, density_rate, step_dt
 from .base import SolverBase
@@ -230,6 +230,7 @@ class SolverDFSPH(SolverBase):
         self.iterations = wp.zeros(1, dtype=int, device=dev)
         self.more = wp.zeros(1, dtype=int, device=dev)
         self._solved = [False, False]  # whether each solve (slot 0 density, 1 divergence) ran before: a warm start from its kappa
+        self._launch_cache = {}  # (divergence, warm, ranges, the arrays' addresses) -> recorded residual and correction launches
 
     def solve_history(self) -> dict:
         """{"density": dt, "divergence": dt} of the solves that ran (their warm starts rescale by it)."""
@@ -247,8 +248,16 @@ class SolverDFSPH(SolverBase):
         self.last_dt.assign(last)
 
     def _launches(self, state, kappa, divergence: bool, warm: bool):
-        """The solve's residual and correction launches, recorded once and replayed every iteration."""
+        """The solve's residual and correction launches, recorded once and replayed every iteration (and in
+        later steps while the arrays they read stay where they are: packing their arguments costs more
+        than a small kernel; measured 45 against 8 us for a one-thread launch)."""
         m = self.model
+        key = (divergence, warm, tuple(particle_ranges(m.fluid_count, m.device)), self._fingerprint(state))
+        cached = self._launch_cache.get(key)
+        if cached is not None:
+            return cached
+        if len(self._launch_cache) >= 8:  # arrays moved (lists grew): forget the old records
+            self._launch_cache.clear()
         residual = ParticleLaunch(dfsph_residual_kernel, m.fluid_count,
                                   [self.ctx, state.position, state.velocity, state.density, self.factor, self.neighbor_count,
                                    self.dt_array, int(divergence), self.min_neighbors, int(warm), self.warm_scales,
@@ -257,6 +266,7 @@ class SolverDFSPH(SolverBase):
                                   [self.kappa_step, kappa, self.error_sum], device=m.device, per_range=("error_sum",))
         correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [self.ctx, state.position, self.kappa_step, self.dt_array],
                                  [state.velocity, kappa], device=m.device)
+        self._launch_cache[key] = (residual, correct)
         return residual, correct
 
     def _solve(self, state, kappa: wp.array, *, divergence: bool, tolerance: float, warm: float, min_iterations: int) -> None:
@@ -267,6 +277,7 @@ class SolverDFSPH(SolverBase):
         if opt["warm_start"] and warm > 0.0 and self._solved[slot]:
             wp.launch(warm_scale_kernel, dim=1, inputs=[self.dt_array, float(warm), slot], outputs=[self.last_dt, self.warm_scales], device=dev)
             residual, correct = self._launches(state, kappa, divergence, warm=True)
+            residual.set_param("warm", 1)  # (a cached record was left at 0 below)
             residual.launch()
             correct.launch()
             residual.set_param("warm", 0)
@@ -276,13 +287,17 @@ class SolverDFSPH(SolverBase):
             residual, correct = self._launches(state, kappa, divergence, warm=False)
         self._solved[slot] = True
 
+        check_launch = wp.launch(solve_check_kernel, dim=1, inputs=[self.error_sum, self.model.fluid_count, float(tolerance), int(min_iterations),
+                                                                    int(opt["max_iterations"]), self.iterations, slot, self.solves, self.more],
+                                 device=dev, record_cmd=True)
+        next_launch = wp.launch(next_iteration_kernel, dim=1, inputs=[self.iterations, self.error_sum], device=dev, record_cmd=True)
+
         def check():
-            wp.launch(solve_check_kernel, dim=1, inputs=[self.error_sum, self.model.fluid_count, float(tolerance), int(min_iterations),
-                                                         int(opt["max_iterations"]), self.iterations, slot, self.solves, self.more], device=dev)
+            check_launch.launch()
 
         def iteration():
             correct.launch()
-            wp.launch(next_iteration_kernel, dim=1, inputs=[self.iterations, self.error_sum], device=dev)
+            next_launch.launch()
             residual.launch()
             check()
 
