@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-import math
 import os
 import subprocess
 import sys
@@ -33,12 +32,11 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
 import warpsph  # noqa: E402
-from validate_dam_break import compare, front_history  # noqa: E402
+from validate_dam_break import A, G, T_PER_SECOND, compare, front_history  # noqa: E402
 from warpsph.data import read_reference  # noqa: E402
 from warpsph.errors import WarpsphError  # noqa: E402
 
 SCENE = ROOT / "scenes" / "dam_break_2d.toml"
-A, G = 0.25, 9.81  # column width [m] and gravity [m/s^2] of scenes/dam_break_2d.toml (checked in peer_scene)
 
 RUNNER = r'''
 import json, sys, time
@@ -117,7 +115,7 @@ def peer_front(radius: float, t_max: float):
     python = helpers.ensure_venv()
     data_dir = os.path.join(os.path.dirname(python), "data")
     scene = warpsph.load_scene(SCENE, overrides=[f"simulation.particle_radius={radius}"])
-    end = t_max / math.sqrt(2 * G / A)
+    end = t_max / T_PER_SECOND
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "dam_break_2d.json")
         Path(path).write_text(json.dumps(peer_scene(scene, data_dir)))
@@ -130,7 +128,7 @@ def peer_front(radius: float, t_max: float):
     if out.returncode != 0 or not lines:
         sys.exit(f"peer run failed (exit {out.returncode}):\n{out.stdout[-2000:]}\n{out.stderr[-2000:]}")
     res = json.loads(lines[-1][len("PEER-RESULT "):])
-    T = np.array(res["t"]) * math.sqrt(2 * G / A)
+    T = np.array(res["t"]) * T_PER_SECOND
     return T, np.array(res["front"]) / A, res
 
 

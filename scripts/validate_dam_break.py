@@ -25,10 +25,13 @@ import warpsph  # noqa: E402
 from warpsph.data import read_reference  # noqa: E402
 
 
+A, G = 0.25, 9.81  # column width a [m] of scenes/dam_break_2d.toml and gravity [m/s^2]
+T_PER_SECOND = math.sqrt(2 * G / A)  # T = t sqrt(2 g / a)
+
+
 def front_history(radius: float, t_max: float, solver: str, fps: float = 60.0, settings=()):
     """(T, Z) of the simulated surge front, one sample per frame; settings: scene overrides (--set)."""
-    a, g = 0.25, 9.81
-    end = t_max / math.sqrt(2 * g / a)
+    end = t_max / T_PER_SECOND
     scene = warpsph.load_scene(ROOT / "scenes" / "dam_break_2d.toml",
                                overrides=[f"simulation.particle_radius={radius}", f"simulation.end_time={end}",
                                           f"simulation.fps={fps}", f'solver.name="{solver}"', *settings])
@@ -38,8 +41,8 @@ def front_history(radius: float, t_max: float, solver: str, fps: float = 60.0, s
     t0 = time.perf_counter()
     while True:
         x = sim.fluid_numpy(refresh=False)["position"]
-        T.append(sim.time * math.sqrt(2 * g / a))
-        Z.append((x[:, 0].max() + radius) / a)
+        T.append(sim.time * T_PER_SECOND)
+        Z.append((x[:, 0].max() + radius) / A)
         if sim.time >= end - 1e-9:
             break
         target = min(sim.time + 1.0 / fps, end)
