@@ -20,7 +20,9 @@ and 0.55). For comparison a hexagonal lattice of spacing s has covering radius s
 no empty disc on the surface is much wider than the spacing. The price of a maximal Poisson-disk set
 is density: about 1.8 to 2.2 samples per s^2 (the hexagonal lattice: 1.15).
 
-Neighbour searches use a numpy grid hash (no scipy). Everything here is float64 and CPU only.
+Neighbour searches use a numpy grid hash, and vertex normals and text decoding are done here too, so
+that only trimesh's numpy paths are used (no scipy, no charset-normalizer: warpsph runs on a fresh
+install of its declared dependencies). Everything here is float64 and CPU only.
 """
 from __future__ import annotations
 
@@ -34,6 +36,8 @@ from ..errors import WarpsphError
 from .motion import PRIMITIVES
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
+TEXT_MESH_SUFFIXES = (".obj", ".off")
+"""Formats that are text through and through: warpsph decodes them itself (UTF-8, else Latin-1)."""
 
 # sampler constants, in units of the spacing (see the module docstring)
 CANDIDATE_EDGE = 0.2    # candidate lattice sub-edge
@@ -105,6 +109,31 @@ def primitive_mesh(kind: str, **dims) -> trimesh.Trimesh:
     return mesh
 
 
+def _utf8_text(path: Path):
+    """The file as a UTF-8 byte stream: UTF-8 files as they are, any other bytes read as Latin-1 (every
+    byte is a character there; OBJ and OFF keep non-ASCII only in comments and names)."""
+    import io
+
+    data = path.read_bytes()
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError:
+        data = data.decode("latin-1").encode("utf-8")
+    return io.BytesIO(data)
+
+
+def vertex_normals(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Unit vertex normals (n_vertices, 3): face normals summed with the corner angle as weight
+    (Thuerrner & Wuethrich 1998, what trimesh computes with scipy.sparse); zero for a vertex no
+    non-degenerate face uses."""
+    faces = np.asarray(mesh.faces)
+    weighted = np.asarray(mesh.face_angles)[:, :, None] * np.asarray(mesh.face_normals)[:, None, :]
+    summed = np.zeros((len(mesh.vertices), 3))
+    np.add.at(summed, faces.ravel(), weighted.reshape(-1, 3))
+    norm = np.linalg.norm(summed, axis=1, keepdims=True)
+    return np.divide(summed, norm, out=np.zeros_like(summed), where=norm > 1e-300)
+
+
 def load_mesh_file(path) -> trimesh.Trimesh:
     """Load a triangle mesh (.obj, .stl, .ply, .glb/.gltf, .off). A scene with several geometries is
     concatenated (with its node transforms). Raises MeshError('mesh', ...) with a one-line reason naming
@@ -117,7 +146,12 @@ def load_mesh_file(path) -> trimesh.Trimesh:
     if not p.is_file():
         raise MeshError("mesh", f"{p}: no such file")
     try:
-        loaded = trimesh.load(str(p), force="mesh", process=True)
+        if suffix in TEXT_MESH_SUFFIXES:
+            loaded = trimesh.load(_utf8_text(p), file_type=suffix[1:], force="mesh", process=True)
+        else:
+            loaded = trimesh.load(str(p), force="mesh", process=True)
+    except OSError as e:
+        raise MeshError("mesh", f"{p}: cannot read the file ({e.strerror or type(e).__name__})") from None
     except Exception as e:  # noqa: BLE001 - any loader failure is a bad file
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise MeshError("mesh", f"{p}: cannot read the mesh ({first})") from None
@@ -330,10 +364,34 @@ def _bisect_long_triangles(tri: np.ndarray, max_edge: float):
         parent = np.concatenate([parent[keep], parent[cut], parent[cut]])
 
 
+def _min_cosine_to_faces(mesh: trimesh.Trimesh, vertex: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """For each query (vertex index, unit direction), the smallest cosine between the direction and the
+    normals of the faces that share the vertex (numpy only: trimesh's vertex_faces needs scipy)."""
+    faces = np.asarray(mesh.faces)
+    fn = np.asarray(mesh.face_normals)
+    order = np.argsort(vertex, kind="stable")
+    rows = np.repeat(np.arange(len(faces)), 3)
+    corner_vertex = faces.ravel()
+    by_vertex = np.argsort(corner_vertex, kind="stable")
+    corner_vertex, rows = corner_vertex[by_vertex], rows[by_vertex]
+    start = np.searchsorted(corner_vertex, vertex[order], side="left")
+    stop = np.searchsorted(corner_vertex, vertex[order], side="right")
+    counts = stop - start
+    query = np.repeat(np.arange(len(order)), counts)
+    first = np.cumsum(counts) - counts  # where each query's run starts in `query`
+    entry = np.arange(len(query)) - np.repeat(first, counts) + np.repeat(start, counts)
+    cos = np.einsum("ij,ij->i", direction[order][query], fn[rows[entry]])
+    best = np.full(len(order), np.inf)
+    np.minimum.at(best, query, cos)
+    out = np.empty(len(order))
+    out[order] = best
+    return out
+
+
 def _sample_normals(mesh: trimesh.Trimesh, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
     """Outward normals at samples, scaled so that an offset by d along them keeps a distance of about d
     from every adjacent face (a mitre, at most MAX_MITER long): face normal inside a face, the mean of
-    the faces sharing the edge on an edge, trimesh's (angle-weighted) vertex normal at a vertex."""
+    the faces sharing the edge on an edge, the angle-weighted vertex normal at a vertex."""
     fn = mesh.face_normals
     out = fn[face].copy()
     zero = bary < 1e-9
@@ -343,7 +401,7 @@ def _sample_normals(mesh: trimesh.Trimesh, face: np.ndarray, bary: np.ndarray) -
     if len(at_vertex):
         corner = np.argmax(~zero[at_vertex], axis=1)
         v = mesh.faces[face[at_vertex], corner]
-        out[at_vertex] = mesh.vertex_normals[v]
+        out[at_vertex] = vertex_normals(mesh)[v]
     # edges: the edge opposite the zero barycentric coordinate
     on_edge = np.flatnonzero(nzero == 1)
     if len(on_edge):
@@ -368,10 +426,7 @@ def _sample_normals(mesh: trimesh.Trimesh, face: np.ndarray, bary: np.ndarray) -
     cos = np.einsum("ij,ij->i", out, fn[face])
     if len(at_vertex):
         v = mesh.faces[face[at_vertex], np.argmax(~zero[at_vertex], axis=1)]
-        vf = mesh.vertex_faces[v]  # (m, k) padded with -1
-        c = np.einsum("mj,mkj->mk", out[at_vertex], fn[np.maximum(vf, 0)])
-        c = np.where(vf >= 0, c, np.inf).min(axis=1)
-        cos[at_vertex] = np.minimum(cos[at_vertex], c)
+        cos[at_vertex] = np.minimum(cos[at_vertex], _min_cosine_to_faces(mesh, v, out[at_vertex]))
     return out / np.clip(cos, 1.0 / MAX_MITER, 1.0)[:, None]
 
 
