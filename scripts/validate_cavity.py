@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
-from warpsph.sampling import cavity_centerline_profiles, cavity_stream_function, velocity_scatter  # noqa: E402
+from warpsph.sampling import GHIA_REYNOLDS, cavity_centerline_profiles, cavity_stream_function, velocity_scatter  # noqa: E402
 
 
 SAMPLE_EVERY = 0.1  # s between profile samples: the particle noise at a station decorrelates within 0.2 s (measured)
@@ -71,14 +71,17 @@ def main() -> int:
     steps = sim.run(end_time=start).steps
     samples, shepard, psis = [], [], []
     lid = max(float(np.linalg.norm(w.velocity)) for w in scene.walls)  # the lid's speed U [m/s]
+    reynolds = lid / scene.fluid.viscosity if scene.fluid.viscosity > 0 else float("inf")
+    table = min(GHIA_REYNOLDS, key=lambda re: abs(re - reynolds))  # the Ghia table compared against
+    ghia_psi = {100: (-0.1034, 0.617, 0.734), 1000: (-0.1179, 0.531, 0.563)}[table]
     analysis = 0.0
     count = max(1, int(round((a.end_time - start) / SAMPLE_EVERY)))
     times = np.linspace(start, a.end_time, count + 1)[1:] if a.end_time > start else [a.end_time]  # ends at end_time
     for k, t in enumerate(times):
         steps += sim.run(end_time=float(t)).steps
         t1 = time.perf_counter()
-        samples.append(in_lid_units(cavity_centerline_profiles(sim), lid))
-        shepard.append(in_lid_units(cavity_centerline_profiles(sim, order=0), lid))
+        samples.append(in_lid_units(cavity_centerline_profiles(sim, reynolds=table), lid))
+        shepard.append(in_lid_units(cavity_centerline_profiles(sim, order=0, reynolds=table), lid))
         if (k + 1) % PSI_EVERY == 0 or k == len(times) - 1:
             psis.append(cavity_stream_function(sim, n=101, order=1, lid_speed=lid)[2])
         analysis += time.perf_counter() - t1
@@ -87,13 +90,12 @@ def main() -> int:
     per_s = int(round(scene.simulation.fps))
     drift = abs(ke[-1] - ke[-1 - per_s]) / max(ke[-1], 1e-12) if len(ke) > per_s else float("nan")
     urms, umax, vrms, vmax = errors(samples)
-    reynolds = lid / scene.fluid.viscosity if scene.fluid.viscosity > 0 else float("inf")
     print(f"cavity Re = {reynolds:g}: {sim.model.fluid_count} fluid particles, vorticity={scene.fluid.vorticity}, {steps} steps, "
           f"{a.end_time:g} s simulated in {wall:.0f} s wall ({wall - analysis:.0f} s simulating, {analysis:.0f} s sampling); "
           f"kinetic energy change over the last second {100 * drift:.2f} %")
     print(f"profiles averaged over {len(samples)} samples in the last {a.average:g} s; the stream function over {len(psis)}")
-    if abs(reynolds - 100.0) > 1e-6:
-        print("  (the Ghia comparison below is for Re = 100; at another Re read the stream function line)")
+    if abs(reynolds - table) > 1e-6 * table:
+        print(f"  (the Ghia comparison below is for Re = {table}, the nearest table)")
     print(f"u on x=0.5: RMS {urms:.4f} U, max {umax:.4f} U;  v on y=0.5: RMS {vrms:.4f} U, max {vmax:.4f} U")
     print("  (Shepard-averaged profiles instead of MLS: u RMS {:.4f} U, max {:.4f} U; v RMS {:.4f} U, max {:.4f} U)".format(*errors(shepard)))
     (y, _, ur), (x, _, vr) = samples[0]
@@ -104,8 +106,8 @@ def main() -> int:
     g = np.linspace(0.0, 1.0, psi.shape[0])
     inner = (g > sim.model.support_radius) & (g < 1.0 - sim.model.support_radius)  # the primary vortex lies inside;
     k = np.unravel_index(np.argmin(np.where(inner[:, None] & inner[None, :], psi, np.inf)), psi.shape)  # not a corner artefact
-    print(f"primary vortex: psi_min / (U L) = {psi[k]:.4f} at ({g[k[0]]:.2f}, {g[k[1]]:.2f}) (Ghia Re = 100: -0.1034 at (0.617, 0.734); "
-          f"Stokes flow, Re -> 0: -0.1000 at (0.500, 0.764))")
+    print(f"primary vortex: psi_min / (U L) = {psi[k]:.4f} at ({g[k[0]]:.2f}, {g[k[1]]:.2f}) (Ghia Re = {table}: {ghia_psi[0]:.4f} at "
+          f"({ghia_psi[1]:.3f}, {ghia_psi[2]:.3f}), psi_min {100 * (psi[k] / ghia_psi[0] - 1):+.1f} %; Stokes flow, Re -> 0: -0.1000 at (0.500, 0.764))")
     f, h = sim.fluid_numpy(), sim.model.support_radius
     noise = velocity_scatter(f["position"], f["velocity"], mass=f["mass"], density=f["density"], h=h, dimension=2, lo=(h, h), hi=(1 - h, 1 - h))
     print(f"particle velocity scatter about the local linear fit (farther than h from the walls, at the end): {noise:.4f} U")

@@ -23,3 +23,16 @@ def taylor_green_energy(t: float, viscosity: float, period: float = 1.0) -> floa
     component squared, E/E0 = exp(-4 nu k^2 t) = exp(-16 pi^2 nu t / period^2); t [s], nu [m^2/s]."""
     k = 2.0 * math.pi / period
     return math.exp(-4.0 * viscosity * k * k * t)
+
+
+def taylor_green_block_velocity(positions, lo, hi, speed: float) -> np.ndarray:
+    """One Taylor-Green period over the box [lo, hi] [m]: u = U sin(kx x') cos(ky y'), v = -U (kx / ky)
+    cos(kx x') sin(ky y'), x' = x - lo, k = 2 pi / extent; velocities (n, 3) [m/s], divergence-free."""
+    x = np.asarray(positions, dtype=np.float64)
+    kx = 2.0 * math.pi / (float(hi[0]) - float(lo[0]))
+    ky = 2.0 * math.pi / (float(hi[1]) - float(lo[1]))
+    xs, ys = kx * (x[:, 0] - float(lo[0])), ky * (x[:, 1] - float(lo[1]))
+    v = np.zeros_like(x)
+    v[:, 0] = speed * np.sin(xs) * np.cos(ys)
+    v[:, 1] = -speed * (kx / ky) * np.cos(xs) * np.sin(ys)
+    return v

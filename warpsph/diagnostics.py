@@ -7,37 +7,48 @@ from pathlib import Path
 import numpy as np
 
 COLUMNS = (
-    "frame", "time", "steps", "dt", "kinetic_energy", "enstrophy",
+    "frame", "time", "steps", "dt", "kinetic_energy", "spin_energy", "enstrophy",
     "linear_momentum_x", "linear_momentum_y", "linear_momentum_z",
     "angular_momentum_orbital_x", "angular_momentum_orbital_y", "angular_momentum_orbital_z",
     "angular_momentum_spin_x", "angular_momentum_spin_y", "angular_momentum_spin_z",
-    "max_density_error", "mean_density_error", "mean_pressure_iterations", "mean_divergence_iterations",
+    "max_density_error", "mean_density_error", "max_expansion_error", "mean_pressure_iterations", "mean_divergence_iterations",
 )
-"""Columns of the diagnostics CSV. Energies [J], momenta [kg m/s], angular momenta [kg m^2/s],
-enstrophy sum_i V_i |<curl v>_i|^2 [m^3/s^2] (m^2/s^2 per unit depth in 2D), density errors as fractions."""
+"""Columns of the diagnostics CSV. Energies [J] (spin: 1/2 m Theta |omega|^2 summed, micropolar only), momenta [kg m/s], angular momenta [kg m^2/s] (orbital:
+about the centre of mass, from positions unwrapped across periodic boundaries), enstrophy
+sum_i V_i |<curl v>_i|^2 [m^3/s^2] (m^2/s^2 per unit depth in 2D), density errors as fractions of rho0:
+max/mean_density_error count compression only, max(rho_i - rho0, 0) / rho0 (what the pressure solve
+removes; free-surface particles have a cut kernel support and a low density sum), max_expansion_error is
+the largest max(rho0 - rho_i, 0) / rho0 (meaningful in confined flows, which have no free surface)."""
 
 
 def frame_diagnostics(*, mass: float, rest_density: float, position, velocity, density, curl, angular_velocity=None,
                       microinertia: float = 0.0) -> dict:
-    """Diagnostics of one frame from host arrays (n, 3) / (n,); angular_velocity and microinertia Theta
-    [m^2] give the spin part m Theta omega of the angular momentum (micropolar)."""
+    """Diagnostics of one frame from host arrays (n, 3) / (n,); position unwrapped across periodic
+    boundaries (the orbital angular momentum is taken about its mean); angular_velocity and
+    microinertia Theta [m^2] give the spin part m Theta omega of the angular momentum (micropolar)."""
     x = np.asarray(position, dtype=np.float64)
     v = np.asarray(velocity, dtype=np.float64)
     rho = np.asarray(density, dtype=np.float64)
     w = np.asarray(curl, dtype=np.float64)
     volume = mass / rho
     err = np.maximum(rho - rest_density, 0.0) / rest_density
+    expansion = np.maximum(rest_density - rho, 0.0) / rest_density
     p = mass * v.sum(axis=0)
-    lo = mass * np.cross(x, v).sum(axis=0)
+    centre = x.mean(axis=0) if len(x) else np.zeros(3)
+    lo = mass * np.cross(x - centre, v).sum(axis=0)
     spin = np.zeros(3)
+    spin_energy = 0.0
     if angular_velocity is not None:
-        spin = mass * microinertia * np.asarray(angular_velocity, dtype=np.float64).sum(axis=0)
+        omega = np.asarray(angular_velocity, dtype=np.float64)
+        spin = mass * microinertia * omega.sum(axis=0)
+        spin_energy = 0.5 * mass * microinertia * float((omega * omega).sum())
     return {
-        "kinetic_energy": 0.5 * mass * float((v * v).sum()),
+        "kinetic_energy": 0.5 * mass * float((v * v).sum()), "spin_energy": spin_energy,
         "enstrophy": float((volume * (w * w).sum(axis=1)).sum()),
         "linear_momentum": p, "angular_momentum_orbital": lo, "angular_momentum_spin": spin,
         "max_density_error": float(err.max()) if len(err) else 0.0,
         "mean_density_error": float(err.mean()) if len(err) else 0.0,
+        "max_expansion_error": float(expansion.max()) if len(expansion) else 0.0,
     }
 
 

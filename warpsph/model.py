@@ -7,6 +7,8 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from .analytic import taylor_green_block_velocity
+
 from .boundary.motion import axis_angle_matrix, rotation_matrix, rotation_vector
 from .boundary.sampling import box_wall_particles, fluid_block_particles
 from .neighbors import any_within
@@ -223,7 +225,10 @@ class ModelBuilder:
             if block.mesh is not None:
                 p = p[_inside_mesh_by(block.mesh, p, sim.particle_radius)]
             pos.append(p)
-            vel.append(np.tile(np.asarray(block.velocity, dtype=np.float64), (len(p), 1)))
+            v = np.tile(np.asarray(block.velocity, dtype=np.float64), (len(p), 1))
+            if block.taylor_green:
+                v += taylor_green_block_velocity(p, block.min, block.max, block.taylor_green)
+            vel.append(v)
         pos, vel = np.concatenate(pos), np.concatenate(vel)
         if self.scene.obstacles:
             keep = self._outside_obstacles(pos)

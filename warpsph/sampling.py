@@ -105,14 +105,20 @@ def velocity_scatter(positions, velocities, *, mass, density, h: float, dimensio
     return float(np.sqrt(np.mean(squares))) if len(squares) else float("nan")
 
 
-def cavity_centerline_profiles(sim, order: int = 1):
-    """Lid-driven cavity (unit square) profiles at the interior stations of Ghia, Ghia & Shin (1982):
-    ((y, u(0.5, y), u_Ghia), (x, v(x, 0.5), v_Ghia)), velocities [m/s], interpolated from the fluid
-    particles of `sim` with `interpolate(..., order=order)`."""
+GHIA_REYNOLDS = (100, 1000)
+"""Reynolds numbers of the shipped Ghia, Ghia & Shin (1982) tables (warpsph/data/ghia_re*_{u,v}.csv)."""
+
+
+def cavity_centerline_profiles(sim, order: int = 1, reynolds: int = 100):
+    """Lid-driven cavity (unit square) profiles at the interior stations of Ghia, Ghia & Shin (1982) at
+    Re = reynolds (one of GHIA_REYNOLDS): ((y, u(0.5, y), u_Ghia), (x, v(x, 0.5), v_Ghia)), velocities
+    [m/s], interpolated from the fluid particles of `sim` with `interpolate(..., order=order)`."""
     from .data import read_reference
 
+    if reynolds not in GHIA_REYNOLDS:
+        raise ValueError(f"Ghia's tables are for Re = {GHIA_REYNOLDS}, not {reynolds}")
     f = sim.fluid_numpy()
-    ref_u, ref_v = read_reference("ghia_re100_u"), read_reference("ghia_re100_v")
+    ref_u, ref_v = read_reference(f"ghia_re{reynolds}_u"), read_reference(f"ghia_re{reynolds}_v")
     iu = (ref_u["y"] > 0) & (ref_u["y"] < 1)
     iv = (ref_v["x"] > 0) & (ref_v["x"] < 1)
     y, x = ref_u["y"][iu], ref_v["x"][iv]

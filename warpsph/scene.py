@@ -81,6 +81,8 @@ FLUID_BLOCK = (
     Param("min", "vec3", None, unit="m", doc="lower corner of the box filled with fluid (or give a closed `mesh`/`primitive`, 3D)"),
     Param("max", "vec3", None, unit="m", doc="upper corner; every extent >= 2r"),
     Param("velocity", "vec3", (0.0, 0.0, 0.0), unit="m/s", doc="initial velocity"),
+    Param("taylor_green", "float", 0.0, unit="m/s", doc="amplitude U of a Taylor-Green vortex added to `velocity`: one period over the "
+          "block, u = U sin(kx x') cos(ky y'), v = -U (kx / ky) cos(kx x') sin(ky y'), x' = x - min, k = 2 pi / extent (divergence-free)"),
 )
 
 WALL = (
@@ -212,6 +214,7 @@ class FluidBlock:
     velocity: tuple
     mesh: object = None
     source: dict = None  # the scene's mesh/primitive and placement keys (for to_dict)
+    taylor_green: float = 0.0  # amplitude [m/s] of the block's Taylor-Green vortex (FLUID_BLOCK)
 
 
 @dataclass
@@ -313,9 +316,10 @@ class Scene:
 
 
 def _block_dict(block) -> dict:
+    extra = {"taylor_green": block.taylor_green} if block.taylor_green else {}
     if block.mesh is None:
-        return {"min": block.min, "max": block.max, "velocity": block.velocity}
-    return {**block.source, "velocity": block.velocity}
+        return {"min": block.min, "max": block.max, "velocity": block.velocity, **extra}
+    return {**block.source, "velocity": block.velocity, **extra}
 
 
 def _plain(value):
@@ -751,7 +755,7 @@ def _parse_blocks(ctx, data: dict, radius: float) -> list:
             if not shape.is_watertight:
                 ctx.fail(f"{key}.mesh" if "mesh" in item else key, "the mesh is not watertight (closed): a fluid fill needs an inside")
             lo, hi = shape.bounds
-            block = FluidBlock(tuple(map(float, lo)), tuple(map(float, hi)), v["velocity"], shape, source)
+            block = FluidBlock(tuple(map(float, lo)), tuple(map(float, hi)), v["velocity"], shape, source, v["taylor_green"])
         else:
             block = FluidBlock(**_read_table(ctx, item, FLUID_BLOCK, key))
         _check_box(ctx, block.min, block.max, key)

@@ -96,16 +96,18 @@ class Simulation:
             raise WarpsphError(f"{scene.path}: fluid_blocks: the scene holds no fluid particles")
         fluid = scene.fluid
         forces = []
-        viscosity = ForceViscosity(viscosity=fluid.viscosity, xsph=fluid.xsph, operator=fluid.viscosity_operator)
-        if viscosity.active():
-            forces.append(viscosity)
         self.vorticity = None
         method = VORTICITY_METHODS[fluid.vorticity]
         if method.name != "none":
             self.vorticity = method(self.model, self.state, fluid.vorticity_options)
+        vortex_viscosity = getattr(self.vorticity, "vortex_viscosity", 0.0)  # the energy-consistent micropolar form
+        viscosity = ForceViscosity(viscosity=fluid.viscosity + vortex_viscosity, xsph=fluid.xsph, operator=fluid.viscosity_operator)
+        if viscosity.active():
+            forces.append(viscosity)
+        if self.vorticity is not None:
             forces.append(self.vorticity)
             nu_t = getattr(self.vorticity, "nu_t", 0.0)
-            if fluid.viscosity < 0.5 * nu_t and fluid.xsph == 0.0:
+            if fluid.viscosity + vortex_viscosity < 0.5 * nu_t and fluid.xsph == 0.0:
                 # once omega follows curl v / 2 the coupling acts like a viscosity of -nu_t / 2
                 warnings.warn(f"{scene.path}: fluid.micropolar.transfer_coefficient = {nu_t:g} exceeds twice fluid.viscosity "
                               f"= {fluid.viscosity:g} and fluid.xsph = 0: the micropolar coupling may amplify noise "
@@ -194,6 +196,8 @@ class Simulation:
         angular_velocity=(n,3) [rad/s] (micropolar only)."""
         names = {"velocity": "velocity", "position": "position", "angular_velocity": "angular_velocity"}
         self._edits += 1
+        if "position" in arrays:
+            self._unwrap_last = None  # positions set anew: unwrapping starts again from them
         order = self._order()
         n = self.model.fluid_count
         for key, value in arrays.items():
@@ -220,15 +224,36 @@ class Simulation:
         self._edits += 1
         load_checkpoint(self, path)
         self._edits += 1
+        self._unwrap_last = None
+
+    def _unwrap(self, position: np.ndarray) -> np.ndarray:
+        """Positions (id order) continued across periodic boundaries since the first call: each call adds
+        the minimum-image displacement since the previous one (a particle moves less than half a period
+        between frames)."""
+        period = np.asarray(self.model.period, dtype=np.float64)
+        x = np.asarray(position, dtype=np.float64)
+        if not np.any(period > 0.0):
+            return x
+        previous = getattr(self, "_unwrap_last", None)
+        if previous is None or previous[0].shape != x.shape:
+            self._unwrap_last = (x.copy(), x.copy())
+            return x
+        last, unwrapped = previous
+        d = x - last
+        safe = np.where(period > 0.0, period, 1.0)
+        d = np.where(period > 0.0, d - safe * np.round(d / safe), d)
+        unwrapped = unwrapped + d
+        self._unwrap_last = (x.copy(), unwrapped)
+        return unwrapped
 
     def diagnostics(self) -> dict:
-        """Diagnostics of the current state (METHODS.md), refreshed at the current positions."""
+        """Diagnostics of the current state (docs/methods.md), refreshed at the current positions."""
         f = self.fluid_numpy()
         theta = getattr(self.vorticity, "microinertia", 0.0) or 0.0
         if not math.isfinite(theta):  # inverse microinertia 0: spins are frozen; their momentum is not counted
             theta = 0.0
         d = frame_diagnostics(mass=self.model.particle_mass, rest_density=self.model.rest_density,
-                              position=f["position"], velocity=f["velocity"], density=f["density"], curl=f["vorticity"],
+                              position=self._unwrap(f["position"]), velocity=f["velocity"], density=f["density"], curl=f["vorticity"],
                               angular_velocity=f.get("angular_velocity"), microinertia=theta)
         steps = max(self._iterations[0], 1)
         d.update(time=self.time, steps=self.step_count, dt=self.solver.dt,

@@ -174,6 +174,88 @@ def corrected_velocity_gradient(ctx: SPHContext, i: int, v: wp.array(dtype=wp.ve
 
 
 @wp.func
+def gradient_correction(ctx: SPHContext, i: int, density: wp.array(dtype=float)) -> wp.mat33:
+    """L_i = M_i^-T, M_i = -sum_j V_j x_ij (x) gradW_ij (fluid and boundary neighbours, V = m / rho or
+    psi_b / rho0): L_i gradW_ij makes sum_j V_j (f_j - f_i) L_i gradW_ij the exact gradient of every
+    linear f on any particle set (M_i = I on a full lattice). In 2D M_i[2, 2] = 1. Where M_i is
+    near-singular or far from I (det M_i outside [0.5, 2]: a cut support at a free surface, a few
+    isolated neighbours) L_i = I, the uncorrected operator."""
+    m = wp.mat33(0.0)
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
+        j = ctx.fluid_indices[n]
+        m -= (ctx.mass / density[j]) * wp.outer(ctx.fluid_x[n], ctx.fluid_grad[n])
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
+        b = ctx.boundary_indices[n]
+        m -= (ctx.boundary_psi[b] / ctx.rest_density) * wp.outer(ctx.boundary_x[n], ctx.boundary_grad[n])
+        n += 1
+    if ctx.dimension == 2:
+        m[0, 2] = 0.0
+        m[1, 2] = 0.0
+        m[2, 0] = 0.0
+        m[2, 1] = 0.0
+        m[2, 2] = 1.0
+    det = wp.determinant(m)
+    if det < 0.5 or det > 2.0:
+        return wp.identity(n=3, dtype=float)
+    return wp.transpose(wp.inverse(m))
+
+
+@wp.kernel
+def gradient_correction_kernel(first: int, ctx: SPHContext, density: wp.array(dtype=float), correction: wp.array(dtype=wp.mat33)):
+    """correction[i] = L_i (`gradient_correction`)."""
+    i = first + wp.tid()
+    correction[i] = gradient_correction(ctx, i, density)
+
+
+@wp.kernel
+def corrected_pair_gradient_kernel(first: int, ctx: SPHContext, correction: wp.array(dtype=wp.mat33),
+                                   fluid_grad: wp.array(dtype=wp.vec3), boundary_grad: wp.array(dtype=wp.vec3)):
+    """Pair gradients of the corrected projection: (L_i + L_j) / 2 gradW_ij for fluid pairs (the same
+    matrix for i -> j and j -> i, so a pair's pressure forces stay equal and opposite) and L_i gradW_ib
+    for boundary pairs [1/m^(d+1)]."""
+    i = first + wp.tid()
+    li = correction[i]
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
+        j = ctx.fluid_indices[n]
+        fluid_grad[n] = 0.5 * ((li + correction[j]) * ctx.fluid_grad[n])
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
+        boundary_grad[n] = li * ctx.boundary_grad[n]
+        n += 1
+
+
+@wp.func
+def displacement_density_rate(ctx: SPHContext, i: int, w: wp.array(dtype=wp.vec3)) -> float:
+    """sum_j m_j w_ij . gradW_ij + sum_b psi_b w_i . gradW_ib [kg/m^3/s]: the rate at which the density sum
+    changes when the fluid particles move at w and every boundary particle stays where it is (the
+    position-level density correction, `solvers/dfsph.py`)."""
+    wi = w[i]
+    rate = float(0.0)
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
+        j = ctx.fluid_indices[n]
+        rate += ctx.mass * wp.dot(wi - w[j], ctx.fluid_grad[n])
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
+        b = ctx.boundary_indices[n]
+        rate += ctx.boundary_psi[b] * wp.dot(wi, ctx.boundary_grad[n])
+        n += 1
+    return rate
+
+
+@wp.func
 def density_rate(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)) -> float:
     """D rho_i / Dt = sum_j m_j v_ij . gradW_ij + sum_b psi_b (v_i - dx_b/dt) . gradW_ib [kg/m^3/s]: the
     rate of change of the density sum, so a boundary particle enters with the velocity at which it moves
@@ -202,9 +284,11 @@ def density_rate(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.arra
 @wp.func
 def curl_velocity(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                   density: wp.array(dtype=float)) -> wp.vec3:
-    """<curl v>_i = sum_j V_j (v_i - v_j) x gradW_ij + sum_b V_b (v_i - v_b) x gradW_ib [1/s].
+    """<curl v>_i = sum_j V_j (v_i - v_j) x gradW_ij + sum_b n_b V_b (v_i - v_b) x gradW_ib [1/s].
 
-    Rigid rotation v = Omega x x gives +2 Omega; walls enter at their prescribed velocity.
+    Rigid rotation v = Omega x x gives +2 Omega. No-slip walls (n_b = 1) enter at their prescribed
+    velocity; free-slip walls (n_b = 0) impose no shear, so they enter at the particle's own velocity
+    (no term): uniform flow along a free-slip wall has no curl.
     """
     vi = v[i]
     c = wp.vec3(0.0)
@@ -220,7 +304,7 @@ def curl_velocity(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.arr
     while n < n_end:
         b = ctx.boundary_indices[n]
         g = ctx.boundary_grad[n]
-        c += (ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(vi - ctx.boundary_velocity[b], g)
+        c += (ctx.boundary_noslip[b] * ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(vi - ctx.boundary_velocity[b], g)
         n += 1
     return c
 

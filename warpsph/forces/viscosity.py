@@ -1,8 +1,8 @@
 """Laminar viscosity with no-slip walls and XSPH velocity smoothing, fused in one pass.
 
 Two operators, chosen per fluid by `viscosity_operator`:
-- "standard" (METHODS.md): 2 (d + 2) nu sum_j V_j (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij. It
-  conserves linear and angular momentum pair by pair, but with h = 4r it is not consistent: on the
+- "standard" (docs/methods.md): 2 (d + 2) nu sum_j V_ij (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij with the
+  symmetric pair volume V_ij = 2 m / (rho_i + rho_j). It conserves linear and angular momentum pair by pair, but with h = 4r it is not consistent: on the
   start lattice it gives 0.65 x the Laplacian of a shear flow and 1.97 x that of a strain, and on a
   disordered particle set its per-particle error is several times the Laplacian itself.
 - "consistent": a kernel-gradient-corrected Laplacian (Fatehi & Manzari 2011 style):
@@ -35,13 +35,22 @@ from ..sph import SPHContext, as_dt_array, corrected_velocity_gradient
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
 
+@wp.func
+def pair_volume(mass: float, rho_i: float, rho_j: float) -> float:
+    """V_ij = 2 m / (rho_i + rho_j) [m^d]: a volume symmetric in i and j (V_j on a uniform density)."""
+    return 2.0 * mass / (rho_i + rho_j)
+
+
 @wp.kernel
 def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           wall_velocity: wp.array(dtype=wp.vec3), nu: float, xsph: wp.float64, dt: wp.array(dtype=wp.float64),
                           accel: wp.array(dtype=wp.vec3)):
-    """a_i += 2 (d + 2) nu sum_j V_j (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij   (walls at their velocity)
-    a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                                           (XSPH as a rate)."""
+    """a_i += 2 (d + 2) nu sum_j V_ij (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij   (walls at their velocity)
+    a_i += (c / dt) sum_j V_ij (v_j - v_i) W_ij                                           (XSPH as a rate)
+    with the pair volume V_ij = 2 m / (rho_i + rho_j), the same for i -> j and j -> i: every pair's two
+    accelerations are equal and opposite, so linear momentum is conserved to round-off."""
     i = first + wp.tid()
+    rho_i = density[i]
     xsph_rate = float(xsph / dt[0])
     vi = v[i]
     eps = 0.01 * ctx.kp.h * ctx.kp.h
@@ -53,7 +62,7 @@ def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         j = ctx.fluid_indices[n]
         xij = ctx.fluid_x[n]
         vij = vi - v[j]
-        vol = ctx.mass / density[j]
+        vol = pair_volume(ctx.mass, rho_i, density[j])
         r2 = wp.dot(xij, xij)
         a += (visc * vol * wp.dot(vij, xij) / (r2 + eps)) * ctx.fluid_grad[n]
         a -= (xsph_rate * vol * ctx.fluid_w[n]) * vij
@@ -110,7 +119,7 @@ def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dt
         w = laplacian_weight(xij, ctx.fluid_grad[n], vol, eps)
         lap += w * (v[j] - vi + gi * xij)
         moment += w * wp.dot(xij, xij)
-        a += (xsph_rate * vol * ctx.fluid_w[n]) * (v[j] - vi)
+        a += (xsph_rate * pair_volume(ctx.mass, density[i], density[j]) * ctx.fluid_w[n]) * (v[j] - vi)
         n += 1
     if nu > 0.0:
         n = ctx.boundary_offsets[i]

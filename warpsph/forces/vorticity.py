@@ -124,7 +124,8 @@ def spin_terms(ctx: SPHContext, i: int, omega: wp.array(dtype=wp.vec3), density:
     """One pass over i's neighbours for both spin sums, Vbar_ij = (V_i + V_j) / 2, V_b = psi_b / rho0:
     <curl omega>_i in the pairwise-antisymmetric form [1/(s m)],
         sum_j Vbar_ij gradW_ij x (omega_i + omega_j) + sum_b V_b gradW_ib x (omega_i + omega_b)
-        (omega_b the wall's angular velocity, 0 for static and translating walls), and
+        (omega_b the wall's angular velocity, 0 for static and translating walls; no-slip walls only: a
+        free-slip wall mirrors the spin, omega_b = -omega_i, and adds no torque), and
     the XSPH sum sum_j Vbar_ij (omega_j - omega_i) W_ij [rad/s] (fluid neighbours; antisymmetric in
     i <-> j, so it leaves sum_i omega_i unchanged)."""
     wi = omega[i]
@@ -144,7 +145,7 @@ def spin_terms(ctx: SPHContext, i: int, omega: wp.array(dtype=wp.vec3), density:
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
-        c += (ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(ctx.boundary_grad[n], wi + ctx.boundary_angular_velocity[b])
+        c += (ctx.boundary_noslip[b] * ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(ctx.boundary_grad[n], wi + ctx.boundary_angular_velocity[b])
         n += 1
     return c, s
 
@@ -174,7 +175,10 @@ def micropolar_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v
 class ForceMicropolar:
     """Micropolar model (Bender et al. 2018): each particle carries an angular velocity omega,
     a += nu_t <curl omega>, Theta d omega/dt = nu_t (<curl v> - 2 omega) (the -2 omega term implicit,
-    stable for any dt), plus XSPH smoothing of omega. The force uses the pairwise-antisymmetric curl
+    stable for any dt), plus XSPH smoothing of omega. The energy-consistent form adds the vortex
+    viscosity nu_r = nu_t / 2 of the full micropolar stress to the fluid's viscosity (Simulation does):
+    then a = nu_r lap v + 2 nu_r curl omega = -nu_r curl (curl v - 2 omega) for div v = 0, and
+    d/dt (E_kin + E_spin) = -rho nu_r int |curl v - 2 omega|^2 <= 0 in a closed box. The force uses the pairwise-antisymmetric curl
     (linear momentum conserved exactly), the spin equation the difference-form <curl v> (walls at their
     velocity). nu_t = 0 reproduces the classical run; inverse_microinertia = 0 freezes omega."""
 
@@ -182,14 +186,22 @@ class ForceMicropolar:
     PARAMETERS = (
         Param("transfer_coefficient", "float", 0.1, 0.0, 10.0, "m^2/s", "nu_t = mu_t / rho, couples v and omega"),
         Param("inverse_microinertia", "float", 0.5, 0.0, 1e4, "1/m^2", "1 / Theta"),
-        Param("angular_xsph", "float", 0.05, 0.0, 1.0, "1", "XSPH smoothing coefficient for omega (SPlisHSPlasH: viscosityOmega)"),
+        Param("angular_xsph", "float", 0.05, 0.0, 1.0, "1", "XSPH smoothing coefficient c of omega per step, omega_i += c sum_j V_j (omega_j - omega_i) W_ij; SPlisHSPlasH's "
+              "viscosityOmega times its inertiaInverse (its defaults 0.1 x 0.5 = 0.05: copy viscosityOmega * inertiaInverse, not viscosityOmega)"),
         Param("initial_angular_velocity", "vec3", (0.0, 0.0, 0.0), unit="rad/s", doc="omega at t = 0 for every fluid particle"),
+        Param("form", "str", "published", choices=("published", "energy_consistent"),
+              doc="\"published\": Bender et al. 2018 (a = nu_t curl omega; it can make kinetic energy without forcing); "
+                  "\"energy_consistent\": the full micropolar stress, which adds the vortex viscosity nu_t / 2 to the fluid's "
+                  "viscosity, so kinetic + spin energy can only decay (docs/methods.md)"),
     )
 
     def __init__(self, model, state, options: dict):
         opt = {p.name: p.default for p in self.PARAMETERS}
         opt.update(options or {})
         self.nu_t = float(opt["transfer_coefficient"])
+        self.form = str(opt["form"])
+        self.vortex_viscosity = 0.5 * self.nu_t if self.form == "energy_consistent" else 0.0
+        """nu_r [m^2/s] added to the fluid's viscosity by the energy-consistent form (0 for the published one)."""
         self.inverse_microinertia = float(opt["inverse_microinertia"])
         self.angular_xsph = float(opt["angular_xsph"])
         # Theta [m^2]; inverse 0 = infinite microinertia: omega never changes

@@ -24,9 +24,10 @@ class StepInfo:
     pressure_iterations: int = 0
     divergence_iterations: int = 0
     density_error: float = 0.0
+    position_iterations: int = 0  # DFSPH's position-level density correction (density_correction = "position")
 
 
-REPORT_OVERFLOW = 8  # report slot: 1 when a captured neighbour search overflowed its lists (the step was skipped)
+REPORT_OVERFLOW = 10  # report slot: 1 when a captured neighbour search overflowed its lists (the step was skipped)
 GRAPH_MODES = ("auto", "on", "off")  # Simulation(graph=...): capture the step into a graph and replay it
 
 
@@ -81,7 +82,7 @@ class SolverBase:
         self.dt = config.dt_max * 0.1  # the last step's dt [s] (host copy of dt_array after each step)
         self.dt_array = wp.array([self.dt], dtype=wp.float64, device=dev)
         self.dt_limit_array = wp.array([math.inf], dtype=wp.float64, device=dev)
-        self.solves = wp.zeros(4, dtype=wp.float64, device=dev)  # iterations, error of the density solve, then the divergence solve
+        self.solves = wp.zeros(6, dtype=wp.float64, device=dev)  # iterations and error of the density (or velocity) solve, the divergence solve, the position solve
         self.report = wp.zeros(REPORT_OVERFLOW + 1, dtype=wp.float64, device=dev)
         self.search_ok = wp.ones(1, dtype=int, device=dev)
         self.search_needed = wp.ones(1, dtype=int, device=dev)  # 0: this step reuses lists built at its start positions
@@ -170,6 +171,12 @@ class SolverBase:
         if self.shifting is not None:
             self.shifting.apply(self, state)
         wp.launch(advect_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, self.dt_array,
+                                                                     wp.vec3(*self.model.domain_lo), wp.vec3(*self.model.period)],
+                  device=self.model.device)
+
+    def advect_by(self, state, w: wp.array) -> None:
+        """x += dt w (wrapped on periodic axes): a displacement at rate w [m/s] that the velocity does not keep."""
+        wp.launch(advect_kernel, dim=self.model.fluid_count, inputs=[state.position, w, self.dt_array,
                                                                      wp.vec3(*self.model.domain_lo), wp.vec3(*self.model.period)],
                   device=self.model.device)
 
@@ -307,7 +314,8 @@ class SolverBase:
         self.dt = float(r[0])
         if self.graph_mode == "on":  # eager steps checked before their forces (forces_phase)
             self.check(int(r[2]), int(r[3]))
-        return StepInfo(dt=self.dt, pressure_iterations=int(r[4]), density_error=float(r[5]), divergence_iterations=int(r[6]))
+        return StepInfo(dt=self.dt, pressure_iterations=int(r[4]), density_error=float(r[9] if r[8] > 0 else r[5]),
+                        divergence_iterations=int(r[6]), position_iterations=int(r[8]))
 
     def solve_history(self) -> dict:
         """What the next step takes from earlier ones besides the state (the solves' last dt), for checkpoints."""

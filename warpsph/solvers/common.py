@@ -138,9 +138,10 @@ def step_report_kernel(dt: wp.array(dtype=wp.float64), stats: wp.array(dtype=flo
                        report: wp.array(dtype=wp.float64)):
     """What the host reads after a step, in one copy: dt [s], max|v| [m/s], non-finite and far-out particle
     counts (the stats `forces_phase` measured: after DFSPH's divergence solve), then the solver's
-    iterations and errors (`solves`: density solve, then divergence solve)."""
+    iterations and errors (`solves`: density solve, divergence solve, position solve; the last slot is
+    the overflow flag)."""
     report[0] = dt[0]
     for k in range(3):
         report[1 + k] = wp.float64(stats[k])
-    for k in range(4):
+    for k in range(6):
         report[4 + k] = solves[k]

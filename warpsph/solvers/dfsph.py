@@ -1,9 +1,24 @@
 """Divergence-free SPH (Bender & Koschier 2015/2017): divergence and constant-density Jacobi solves.
 
 Stiffness kappa_i plays the role of p_i / rho_i^2 [m^5/(kg s^2)]: a solve iteration sets
-kappa_i = residual_i * factor_i / dt^k and corrects v_i -= dt (sum_j m_j (kappa_i + kappa_j) gradW_ij
-+ sum_b psi_b kappa_i gradW_ib), where factor_i = 1 / (|sum_j m_j gradW_ij + sum_b psi_b gradW_ib|^2
-+ sum_j |m_j gradW_ij|^2) is the DFSPH factor (boundary particles included).
+kappa_i = residual_i * factor_i / dt^k and corrects v_i -= dt (sum_j m_j (kappa_i + kappa_j) g_ij
++ sum_b psi_b kappa_i g_ib), where factor_i = 1 / (|sum_j m_j g_ij + sum_b psi_b g_ib|^2
++ sum_j |m_j g_ij|^2) is the DFSPH factor (boundary particles included).
+
+The base solver (docs/methods.md, "Base solver") changes two things against the published method:
+- g_ij = (L_i + L_j) / 2 gradW_ij, g_ib = L_i gradW_ib with the kernel-gradient correction L_i
+  (`sph.gradient_correction`), so the divergence the solves remove is exact for linear velocity fields
+  on any particle set. Plain gradW_ij misreads the divergence-free strain of a vortex on the strained
+  particle arrangement it makes as compression, and the solves then destroy the flow (a Taylor-Green
+  vortex lost 83 % of its energy in 0.1 s). The same matrix for i -> j and j -> i keeps g_ji = -g_ij:
+  pair forces stay equal and opposite, and the divergence and the pressure force stay adjoint.
+- density_correction = "position": the step's velocity solve removes the density rate of the predicted
+  velocities only (full warm start: the pressure carries over), and the density error of the arrangement
+  is removed by a displacement x += dt w that the velocity does not keep (the third solve, slot 2).
+  Classic DFSPH turns that error into a velocity of order error * h / dt, which injects kinetic energy
+  (+5 % in 0.5 s in an inviscid periodic vortex) and grows like 1/dt. With walls and gravity the velocity
+  solve alone (Jacobi, collocated) leaves modes it cannot see (alternate rows moving against each other),
+  which only the density feedback of classic DFSPH holds, so "auto" uses it in fully periodic boxes only.
 """
 from __future__ import annotations
 
@@ -11,11 +26,13 @@ import warp as wp
 
 from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles, particle_ranges, slot_sum
 from ..params import Param
-from ..sph import SPHContext, cubic_w, density_rate, step_dt
+from ..sph import (SPHContext, corrected_pair_gradient_kernel, cubic_w, density_rate, displacement_density_rate,
+                   gradient_correction_kernel, step_dt)
 from .base import SolverBase
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
+SURFACE_DENSITY = 0.95  # position mode without tension: particles below this fraction of rho0 (a cut support) are clamped
 TENSION_RELAXATION = 0.5  # default Jacobi relaxation with tension = true
 
 PARAMETERS = (
@@ -28,6 +45,17 @@ PARAMETERS = (
     Param("tension", "bool", False, doc="confined flows without a free surface (cavities, periodic boxes): signed residuals, so negative pressure is allowed (in a fully periodic box without walls about the mean density); false: only compression above rho0 is corrected"),
     Param("relaxation", "float", 1.0, 0.05, 1.0, "1", f"Jacobi relaxation of the stiffness update; when not given, {TENSION_RELAXATION} with tension "
           "(measured: 1.0 with tension blows up the lid-driven cavity within 5 steps)", low_open=False),
+    Param("density_correction", "str", "auto", choices=("auto", "velocity", "position"),
+          doc="how the density solve removes the particle arrangement's density error: \"velocity\" (DFSPH: its correction "
+              "stays in the velocity), \"position\" (a displacement that the velocity does not keep, after a velocity solve "
+              "on the density rate alone: no velocity of order error / dt, no energy made); \"auto\": position in a fully "
+              "periodic box without walls (tension), velocity elsewhere (walls and gravity need the density feedback in the velocity)"),
+    Param("density_relaxation_time", "float", 0.001, 0.0, 1.0, "s",
+          "steps shorter than this remove the density error of the particle arrangement over this time, not within the step "
+          "(the velocity that removes it is bounded by error * h / time instead of growing like 1 / dt); 0: always within the step"),
+    Param("gradient_correction", "bool", True,
+          doc="the solves use kernel-gradient-corrected pair gradients (L_i + L_j) / 2 gradW_ij (exact divergence of linear "
+              "fields on strained particle sets, pair forces still equal and opposite); false: plain gradW_ij"),
     Param("warm_start", "bool", True, doc="start each solve from half the previous step's stiffness, on compressed particles (measured: half is calm, all of it agitates a resting tank)"),
 )
 
@@ -71,15 +99,19 @@ def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: 
 @wp.kernel
 def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt_array: wp.array(dtype=wp.float64), divergence: int,
-                          min_neighbors: int, warm: int, warm_scales: wp.array(dtype=wp.float64), tension: int, relaxation: float,
-                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float),
+                          min_neighbors: int, warm: int, slot: int, warm_scales: wp.array(dtype=wp.float64), tension: int, relaxation: float,
+                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float,
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
     """Residual of one solve (compression only) and the stiffness increment that removes it.
 
     divergence = 1: residual dt D rho/Dt (0 for particles with fewer than min_neighbors neighbours);
-    divergence = 0: residual rho_i + dt D rho/Dt - rho0. Without tension only compression counts
-    (residual clamped at 0: free surfaces). With tension (confined flows) the signed residual is
+    divergence = 0: residual rho_i + dt D rho/Dt - rho0 (for dt < relaxation_time: (dt / relaxation_time)
+    (rho_i - rho0) + dt D rho/Dt, a Baumgarte-style constraint stabilisation);
+    divergence = 2 (the position solve): residual rho_i + dt D_w rho - rho0 with v = w, the displacement
+    rate, and the boundary particles at rest (`sph.displacement_density_rate`).
+    Without tension only compression counts (residual clamped at 0: free surfaces), except for particles
+    with rho_i >= signed_above (a full support; the position mode's velocity and position solves). With tension (confined flows) the signed residual is
     relaxed by `relaxation`. With mean_reference (tension in a fully periodic box without boundary
     particles) the density solve's reference is the step's mean density rho0 + excess_sum / count
     instead of rho0: there the fluid's volume is fixed exactly, so only density differences can be removed;
@@ -89,22 +121,26 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
     walls the mean may drift as particles crowd a wall, so there rho0 stays the reference.)
     error_sum += |residual| as a fraction of rho0.
     warm != 0 (warm start): compressed particles restart from warm_scale x the previous stiffness
-    instead (as SPlisHSPlasH does), others from 0; warm_scale = warm_scales[divergence] (`warm_scale_kernel`).
+    instead (as SPlisHSPlasH does), others from 0; warm_scale = warm_scales[slot] (`warm_scale_kernel`).
     dt = dt_array[0] [s].
     """
     i = first + wp.tid()
     dt = step_dt(dt_array)
     warm_scale = float(0.0)
     if warm != 0:
-        warm_scale = float(warm_scales[divergence])
+        warm_scale = float(warm_scales[slot])
     if warm_scale > 0.0 and tension != 0:  # the warm start re-applies the stiffness whatever the residual's sign
         kappa_step[i] = warm_scale * kappa[i]
         kappa[i] = 0.0
         return
-    rate = density_rate(ctx, i, x, v)
+    rate = float(0.0)
+    if divergence == 2:
+        rate = displacement_density_rate(ctx, i, v)
+    else:
+        rate = density_rate(ctx, i, x, v)
     k = float(0.0)
     err = float(0.0)
-    if divergence != 0:
+    if divergence == 1:
         if neighbor_count[i] >= min_neighbors:
             err = rate
         err = err * dt
@@ -115,8 +151,11 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
             for s in range(excess_sum.shape[0]):  # one slot per particle range
                 excess += excess_sum[s]
             reference = ctx.rest_density + excess / float(count)
-        err = density[i] + dt * rate - reference
-    if tension == 0:
+        if dt >= relaxation_time:
+            err = density[i] + dt * rate - reference
+        else:  # the arrangement's error is removed over relaxation_time, not within one short step
+            err = (dt / relaxation_time) * (density[i] - reference) + dt * rate
+    if tension == 0 and density[i] < signed_above:
         err = wp.max(err, 0.0)
     k = relaxation * err * factor[i] / (dt * dt)
     if warm_scale > 0.0:
@@ -155,16 +194,17 @@ def dfsph_correct_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3)
 
 
 @wp.kernel
-def warm_scale_kernel(dt: wp.array(dtype=wp.float64), warm: wp.float64, slot: int, last_dt: wp.array(dtype=wp.float64),
+def warm_scale_kernel(dt: wp.array(dtype=wp.float64), warm: wp.float64, slot: int, power: int, last_dt: wp.array(dtype=wp.float64),
                       warm_scales: wp.array(dtype=wp.float64)):
-    """warm_scales[slot] = warm min(1, (dt_last / dt)^p), p = 1 for the divergence solve (slot 1), 2 for the
-    density solve (slot 0): kappa of the previous step = standing pressure + a correction of that step's
-    error sized for its dt (~ 1/dt^2 density, ~ 1/dt divergence). A longer step gets the correction
-    rescaled (SPlisHSPlasH's rule); a shorter one keeps the pressure (rescaling up would over-correct).
+    """warm_scales[slot] = warm min(1, (dt_last / dt)^power), power 1 for the divergence solve, 2 for the
+    density solve, 0 for the position mode's velocity solve: kappa of the previous step = standing pressure
+    + a correction of that step's error sized for its dt (~ 1/dt^2 density, ~ 1/dt divergence; a pure
+    velocity solve's kappa is the pressure itself). A longer step gets the correction rescaled
+    (SPlisHSPlasH's rule); a shorter one keeps the pressure (rescaling up would over-correct).
     Then last_dt[slot] = dt."""
-    ratio = last_dt[slot] / dt[0]
-    if slot == 0:
-        ratio = ratio * ratio
+    ratio = wp.float64(1.0)
+    for _ in range(power):
+        ratio = ratio * last_dt[slot] / dt[0]
     warm_scales[slot] = warm * wp.min(wp.float64(1.0), ratio)
     last_dt[slot] = dt[0]
 
@@ -225,11 +265,21 @@ class SolverDFSPH(SolverBase):
         self.excess_sum = wp.zeros(REDUCTION_SLOTS, dtype=float, device=dev)
         self.mean_reference = bool(self.options["tension"]) and model.boundary_count == 0 and all(p > 0.0 for p in model.period[: model.dimension])
         self.min_neighbors = 20 if model.dimension == 3 else 7
-        self.last_dt = wp.zeros(2, dtype=wp.float64, device=dev)  # the previous solves' dt [s] (slot 0 density, 1 divergence)
-        self.warm_scales = wp.zeros(2, dtype=wp.float64, device=dev)
+        mode = self.options["density_correction"]
+        self.position_correction = mode == "position" or (mode == "auto" and self.mean_reference)
+        self.displacement_rate = wp.zeros(n, dtype=wp.vec3, device=dev)  # w: the position correction's dx / dt [m/s]
+        self.kappa_position = wp.zeros(n, dtype=float, device=dev)
+        self.correction = wp.zeros(n, dtype=wp.mat33, device=dev)  # L_i (sph.gradient_correction)
+        self.factor_corrected = wp.zeros(n, dtype=float, device=dev)
+        self.density_scratch = wp.zeros(n, dtype=float, device=dev)
+        self.corrected_fluid_grad = None
+        self.corrected_boundary_grad = None
+        self.ctx_corrected = None
+        self.last_dt = wp.zeros(3, dtype=wp.float64, device=dev)  # the previous solves' dt [s] (slot 0 density, 1 divergence)
+        self.warm_scales = wp.zeros(3, dtype=wp.float64, device=dev)
         self.iterations = wp.zeros(1, dtype=int, device=dev)
         self.more = wp.zeros(1, dtype=int, device=dev)
-        self._solved = [False, False]  # whether each solve (slot 0 density, 1 divergence) ran before: a warm start from its kappa
+        self._solved = [False, False, False]  # whether each solve (slot 0 density, 1 divergence) ran before: a warm start from its kappa
         self._launch_cache = {}  # (divergence, warm, ranges, the arrays' addresses) -> recorded residual and correction launches
 
     def solve_history(self) -> dict:
@@ -247,36 +297,42 @@ class SolverDFSPH(SolverBase):
                 last[slot] = float(value)
         self.last_dt.assign(last)
 
-    def _launches(self, state, kappa, divergence: bool, warm: bool):
+    def _launches(self, state, kappa, divergence: int, warm: bool, slot: int, velocity=None, corrected: bool = False):
         """The solve's residual and correction launches, recorded once and replayed every iteration (and in
         later steps while the arrays they read stay where they are: packing their arguments costs more
         than a small kernel; measured 45 against 8 us for a one-thread launch)."""
-        m = self.model
-        key = (divergence, warm, tuple(particle_ranges(m.fluid_count, m.device)), self._fingerprint(state))
+        m, opt = self.model, self.options
+        velocity = state.velocity if velocity is None else velocity
+        ctx, factor = (self.ctx_corrected, self.factor_corrected) if corrected else (self.ctx, self.factor)
+        # position mode: particles with a full support (rho >= SURF rho0) have signed residuals; the free surface's are clamped
+        signed_above = SURFACE_DENSITY * m.rest_density if self.position_correction else 1e30
+        key = (divergence, warm, slot, velocity.ptr, corrected, tuple(particle_ranges(m.fluid_count, m.device)), self._fingerprint(state))
         cached = self._launch_cache.get(key)
         if cached is not None:
             return cached
         if len(self._launch_cache) >= 8:  # arrays moved (lists grew): forget the old records
             self._launch_cache.clear()
         residual = ParticleLaunch(dfsph_residual_kernel, m.fluid_count,
-                                  [self.ctx, state.position, state.velocity, state.density, self.factor, self.neighbor_count,
-                                   self.dt_array, int(divergence), self.min_neighbors, int(warm), self.warm_scales,
+                                  [ctx, state.position, velocity, state.density, factor, self.neighbor_count,
+                                   self.dt_array, int(divergence), self.min_neighbors, int(warm), int(slot), self.warm_scales,
                                    int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
-                                   m.fluid_count, self.excess_sum],
+                                   m.fluid_count, self.excess_sum, signed_above, float(opt["density_relaxation_time"])],
                                   [self.kappa_step, kappa, self.error_sum], device=m.device, per_range=("error_sum",))
-        correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [self.ctx, state.position, self.kappa_step, self.dt_array],
-                                 [state.velocity, kappa], device=m.device)
+        correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [ctx, state.position, self.kappa_step, self.dt_array],
+                                 [velocity, kappa], device=m.device)
         self._launch_cache[key] = (residual, correct)
         return residual, correct
 
-    def _solve(self, state, kappa: wp.array, *, divergence: bool, tolerance: float, warm: float, min_iterations: int) -> None:
+    def _solve(self, state, kappa: wp.array, *, divergence: int, tolerance: float, warm: float, min_iterations: int,
+               slot: int | None = None, velocity=None, corrected: bool = False) -> None:
         """Jacobi iterations at this step's dt until the mean residual is below tolerance (`solve_check_kernel`
         decides on the device; `wp.capture_while` loops); iterations and error land in `solves`."""
         opt, dev = self.options, self.model.device
-        slot = int(divergence)
+        slot = int(divergence) if slot is None else slot
         if opt["warm_start"] and warm > 0.0 and self._solved[slot]:
-            wp.launch(warm_scale_kernel, dim=1, inputs=[self.dt_array, float(warm), slot], outputs=[self.last_dt, self.warm_scales], device=dev)
-            residual, correct = self._launches(state, kappa, divergence, warm=True)
+            power = {0: 2, 1: 1}.get(divergence, 0) if slot == divergence else 0  # a projection's pressure is kept whatever dt
+            wp.launch(warm_scale_kernel, dim=1, inputs=[self.dt_array, float(warm), slot, power], outputs=[self.last_dt, self.warm_scales], device=dev)
+            residual, correct = self._launches(state, kappa, divergence, warm=True, slot=slot, velocity=velocity, corrected=corrected)
             residual.set_param("warm", 1)  # (a cached record was left at 0 below)
             residual.launch()
             correct.launch()
@@ -284,7 +340,7 @@ class SolverDFSPH(SolverBase):
         else:
             kappa.zero_()
             wp.launch(remember_dt_kernel, dim=1, inputs=[self.dt_array, slot], outputs=[self.last_dt], device=dev)
-            residual, correct = self._launches(state, kappa, divergence, warm=False)
+            residual, correct = self._launches(state, kappa, divergence, warm=False, slot=slot, velocity=velocity, corrected=corrected)
         self._solved[slot] = True
 
         check_launch = wp.launch(solve_check_kernel, dim=1, inputs=[self.error_sum, self.model.fluid_count, float(tolerance), int(min_iterations),
@@ -307,6 +363,29 @@ class SolverDFSPH(SolverBase):
         check()
         wp.capture_while(self.more, iteration)
 
+    def _corrected_context(self) -> SPHContext:
+        """An SPH context like `ctx` whose pair gradients are the corrected ones (`corrected_pair_gradient_kernel`),
+        with pair arrays as large as the neighbour lists' (reallocated only in an eager step)."""
+        ctx = self.ctx
+        for name in ("fluid", "boundary"):
+            grad = getattr(ctx, f"{name}_grad")
+            mine = getattr(self, f"corrected_{name}_grad")
+            if mine is None or mine.shape[0] < grad.shape[0]:
+                if self._capturing:
+                    raise RuntimeError("corrected pair arrays must be sized before a capture")
+                setattr(self, f"corrected_{name}_grad", wp.zeros(grad.shape[0], dtype=wp.vec3, device=self.model.device))
+        if self.ctx_corrected is None:
+            self.ctx_corrected = SPHContext()
+        for field in SPHContext.vars:
+            value = getattr(ctx, field)
+            if field == "fluid_grad":
+                value = self.corrected_fluid_grad
+            elif field == "boundary_grad":
+                value = self.corrected_boundary_grad
+            if getattr(self.ctx_corrected, field) is not value:
+                setattr(self.ctx_corrected, field, value)
+        return self.ctx_corrected
+
     def advance(self, state) -> None:
         m, opt, t = self.model, self.options, self.timers
         n, dev = m.fluid_count, m.device
@@ -316,16 +395,35 @@ class SolverDFSPH(SolverBase):
             self.excess_sum.zero_()
             launch_particles(dfsph_density_factor_kernel, n, [self.ctx, int(self.mean_reference)],
                              [state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
+            corrected = bool(opt["gradient_correction"])
+            if corrected:
+                corrected_ctx = self._corrected_context()
+                launch_particles(gradient_correction_kernel, n, [self.ctx, state.density], [self.correction], device=dev)
+                launch_particles(corrected_pair_gradient_kernel, n, [self.ctx, self.correction],
+                                 [self.corrected_fluid_grad, self.corrected_boundary_grad], device=dev)
+                launch_particles(dfsph_density_factor_kernel, n, [corrected_ctx, 0],
+                                 [self.density_scratch, self.factor_corrected, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
             if opt["divergence_solve"]:  # at the previous step's dt
-                self._solve(state, state.kappa_divergence, divergence=True, tolerance=opt["max_divergence_error"], warm=0.5,
-                            min_iterations=opt["min_divergence_iterations"])
+                self._solve(state, state.kappa_divergence, divergence=1, tolerance=opt["max_divergence_error"], warm=0.5,
+                            min_iterations=opt["min_divergence_iterations"], corrected=corrected)
         accel = self.forces_phase(state)
         with t.phase("forces"):
             self.add_scaled(state.velocity, accel)
         with t.phase("pressure"):
-            self._solve(state, state.kappa, divergence=False, tolerance=opt["max_density_error"], warm=0.5,
-                        min_iterations=opt["min_iterations"])
+            if self.position_correction:
+                # the velocity: projected so that the predicted velocities keep the density sum (the pressure);
+                # the arrangement's density error: removed by a displacement w dt that is not kept as velocity
+                self._solve(state, state.kappa, divergence=1, tolerance=opt["max_divergence_error"], warm=1.0,
+                            min_iterations=opt["min_iterations"], slot=0, corrected=corrected)
+                self.displacement_rate.zero_()
+                self._solve(state, self.kappa_position, divergence=2, tolerance=opt["max_density_error"], warm=0.0,
+                            min_iterations=opt["min_iterations"], slot=2, velocity=self.displacement_rate)
+            else:
+                self._solve(state, state.kappa, divergence=0, tolerance=opt["max_density_error"], warm=0.5,
+                            min_iterations=opt["min_iterations"], corrected=corrected)
             wp.launch(pressure_from_kappa_kernel, dim=n, inputs=[state.kappa, state.kappa_divergence, state.density], outputs=[state.pressure], device=dev)
         with t.phase("integrate"):
+            if self.position_correction:
+                self.advect_by(state, self.displacement_rate)
             self.advect(state)
         self.write_report()
