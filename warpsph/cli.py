@@ -104,10 +104,12 @@ def cmd_info(args) -> int:
 
     scene = _load(args)
     builder = ModelBuilder(scene)
+    estimate = builder.check_size()
     fluid, _ = builder.fluid_positions()
     boundary, _, _, groups = builder.boundary_particles()
     print(f"scene: {scene.path}")
     print(_format_dict(scene.to_dict()))
+    print(f"estimate: {estimate.text()}")
     print(f"fluid particles: {len(fluid)}")
     print(f"boundary particles: {len(boundary)}" + "".join(f"\n  {g.name}: {g.stop - g.start}" for g in groups))
     return 0

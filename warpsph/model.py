@@ -1,6 +1,8 @@
 """Model (static arrays), State (per-particle arrays that change) and ModelBuilder (scene -> arrays)."""
 from __future__ import annotations
 
+import math
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -8,7 +10,7 @@ import numpy as np
 import warp as wp
 
 from .boundary.motion import axis_angle_matrix, rotation_matrix, rotation_vector
-from .boundary.sampling import box_wall_particles, fluid_block_particles
+from .boundary.sampling import box_wall_count, box_wall_particles, fluid_block_count, fluid_block_particles
 from .neighbors import any_within
 from .boundary.volumes import boundary_volumes
 from .sph import kernel_params, lattice_kernel_sum
@@ -205,17 +207,124 @@ for _dtype in (wp.vec3, wp.float32, wp.int32):  # the State fields' types, compi
     wp.overload(gather_kernel, {"src": wp.array(dtype=_dtype), "dst": wp.array(dtype=_dtype)})
 
 
+FLUID_BYTES = {2: 1024, 3: 2048}
+"""Memory per fluid particle [bytes] of a running simulation (state, solver fields, neighbour lists),
+rounded up from measurements of the 3D dam break (about 1.7-2.2 kB at r = 0.012-0.02 m)."""
+BOUNDARY_BYTES = 512
+"""Memory per boundary particle [bytes]: its arrays plus the transient ones of the wall sampler."""
+MESH_CANDIDATE_BYTES = 200
+"""Memory per candidate point of the mesh surface sampler [bytes] (position, face, barycentrics, grid keys)."""
+MAX_PARTICLES = 2**31 - 1
+"""Particle ids and neighbour indices are int32."""
+
+
+@dataclass
+class SizeEstimate:
+    """Particle counts and memory [bytes] a scene needs, estimated before anything is allocated."""
+
+    fluid: float
+    boundary: float
+    memory: float
+
+    def text(self) -> str:
+        return (f"about {_count_text(self.fluid)} fluid and {_count_text(self.boundary)} boundary particles, "
+                f"about {_bytes_text(self.memory)} of memory")
+
+
+def _count_text(n: float) -> str:
+    return f"{n:.3g}" if n >= 1e6 or not math.isfinite(n) else str(int(n))
+
+
+def _bytes_text(b: float) -> str:
+    if not math.isfinite(b):
+        return "unbounded"
+    for unit, size in (("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if b >= size:
+            return f"{b / size:.3g} {unit}"
+    return f"{b / 1e3:.3g} kB"
+
+
+def available_memory(device: str = "cpu") -> float:
+    """Memory [bytes] a run may use: the host's available memory (/proc/meminfo MemAvailable, else
+    free pages), and no more than the GPU's free memory on a CUDA device."""
+    host = math.inf
+    try:
+        with open("/proc/meminfo") as f:
+            host = next(int(line.split()[1]) * 1024.0 for line in f if line.startswith("MemAvailable:"))
+    except (OSError, StopIteration, ValueError, IndexError):
+        try:
+            host = float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (OSError, ValueError, AttributeError):
+            pass
+    if str(device).startswith("cuda"):
+        try:
+            host = min(host, float(wp.get_device(device).free_memory))
+        except Exception:  # noqa: BLE001 - an unknown device is reported by Simulation
+            pass
+    return host
+
+
 class ModelBuilder:
     """Turns a validated `Scene` into a `Model` and an initial `State`."""
 
     def __init__(self, scene, device: str = "cpu"):
         self.scene = scene
         self.device = device
+        self._size_checked = False
+
+    def estimate(self) -> SizeEstimate:
+        """Fluid and boundary particle counts (upper bounds) and the memory [bytes] they need, computed
+        from the scene's boxes and mesh areas without building any particle."""
+        return SizeEstimate(*map(sum, zip(*self._estimates().values())))
+
+    def _estimates(self) -> dict:
+        """Scene key -> (fluid count, boundary count, memory [bytes]) of each block, wall and obstacle."""
+        sim = self.scene.simulation
+        d, r = sim.dimension, sim.particle_radius
+        out = {}
+        for i, b in enumerate(self.scene.fluid_blocks):
+            n = fluid_block_count(b.min, b.max, spacing=2 * r, dimension=d)
+            # a mesh-shaped block's inside test samples its surface at spacing r / 2: about 29 candidates per (r/2)^2
+            candidates = 0.0 if b.mesh is None else 29.0 * b.mesh.area / (0.5 * r) ** 2
+            out[f"fluid_blocks[{i}]"] = (n, 0.0, FLUID_BYTES[d] * n + MESH_CANDIDATE_BYTES * candidates)
+        for i, w in enumerate(self.scene.walls):
+            n = box_wall_count(w.min, w.max, spacing=2 * r, layers=w.layers, inside=w.inside, dimension=d)
+            out[f"walls[{i}]"] = (0.0, n, BOUNDARY_BYTES * n)
+        for i, ob in enumerate(self.scene.obstacles):
+            s = ob.spacing or r
+            n = 2.2 * ob.layers * ob.mesh.area / s**2  # about 1.8-2.2 samples per s^2 (boundary/mesh.py)
+            candidates = 29.0 * ob.mesh.area / s**2  # the sampler's sub-edge 0.2 s lattice
+            out[f"obstacles[{i}]"] = (0.0, n, BOUNDARY_BYTES * n + MESH_CANDIDATE_BYTES * candidates)
+        return out
+
+    def check_size(self) -> SizeEstimate:
+        """`estimate()`, refused with a SceneError when the counts overflow int32 or the memory exceeds
+        what is available; the key is simulation.particle_radius, or the block, wall or obstacle that
+        needs most of it."""
+        from .errors import SceneError
+
+        parts = self._estimates()
+        est = SizeEstimate(*map(sum, zip(*parts.values())))
+        total = est.fluid + est.boundary
+        available = available_memory(self.device)
+        if total > MAX_PARTICLES or est.memory > available:
+            limit = (f"more than the {MAX_PARTICLES} particles int32 indices allow" if total > MAX_PARTICLES
+                     else f"more than the {_bytes_text(available)} available")
+            worst = max(parts, key=lambda k: parts[k][2])
+            key = worst if parts[worst][2] > 0.5 * est.memory and len(parts) > 1 and not worst.startswith("fluid") \
+                else "simulation.particle_radius"
+            raise SceneError(self.scene.path, key, f"particle_radius = {self.scene.simulation.particle_radius:g} m gives "
+                             f"{est.text()}: "
+                             f"{limit} (use a larger particle_radius or a smaller scene)")
+        self._size_checked = True
+        return est
 
     def fluid_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """Fluid positions [m] (n, 3) and velocities [m/s] (n, 3) from the scene's fluid blocks, shaped by
         the obstacles: points inside a solid obstacle or closer than 2r to its boundary samples are left
         out, and so are points outside a closed container mesh."""
+        if not self._size_checked:
+            self.check_size()
         sim = self.scene.simulation
         pos, vel = [], []
         for block in self.scene.fluid_blocks:
@@ -224,11 +333,27 @@ class ModelBuilder:
                 p = p[_inside_mesh_by(block.mesh, p, sim.particle_radius)]
             pos.append(p)
             vel.append(np.tile(np.asarray(block.velocity, dtype=np.float64), (len(p), 1)))
+        self._check_block_overlap(pos)
         pos, vel = np.concatenate(pos), np.concatenate(vel)
         if self.scene.obstacles:
             keep = self._outside_obstacles(pos)
             pos, vel = pos[keep], vel[keep]
         return pos, vel
+
+    def _check_block_overlap(self, blocks: list) -> None:
+        """Refuse mesh-shaped fluid blocks whose particles come within half a spacing (r) of another
+        block's, i.e. blocks that overlap (box-shaped pairs are refused at load, scene.py)."""
+        from .errors import SceneError
+
+        spacing = 2.0 * self.scene.simulation.particle_radius
+        items = self.scene.fluid_blocks
+        for i, (bi, pi) in enumerate(zip(items, blocks)):
+            for j, (bj, pj) in enumerate(zip(items[:i], blocks)):
+                if bi.mesh is None and bj.mesh is None or not len(pi) or not len(pj):
+                    continue
+                if any_within(pi, pj, 0.5 * spacing).any():
+                    raise SceneError(self.scene.path, f"fluid_blocks[{i}]", f"overlaps fluid_blocks[{j}]: their particles "
+                                     f"come closer than r = {0.5 * spacing:g} m (on top of each other)")
 
     def _outside_obstacles(self, points: np.ndarray) -> np.ndarray:
         """Mask of fluid lattice points that obstacles leave free (see `fluid_positions`)."""
@@ -267,6 +392,8 @@ class ModelBuilder:
 
     def boundary_particles(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
         """Boundary positions (m, 3), velocities (m, 3), no-slip flags (m,) and the per-wall groups."""
+        if not self._size_checked:
+            self.check_size()
         sim = self.scene.simulation
         pos, vel, noslip, groups = [], [], [], []
         start = 0

@@ -32,6 +32,12 @@ from .solvers.dfsph import TENSION_RELAXATION
 AXES = ("x", "y", "z")
 FACES = ("-x", "+x", "-y", "+y", "-z", "+z")
 TOL = 1e-9  # [m] tolerance of the geometric containment checks
+RESERVED_PRIMS = ("Walls", "Boundary", "Obstacles")
+"""Children of /World that the USD writer uses itself: a fluid cannot take these names."""
+MIN_RADIUS = 1e-9  # [m] smallest particle radius (kernel constants stay finite in float32)
+POSITION_RESOLUTION = 1e-5
+"""Smallest particle spacing 2r relative to the largest coordinate of the domain: float32 positions
+resolve about 6e-8 of it, so a lattice finer than this cannot be told apart from its neighbours."""
 
 # ---------------------------------------------------------------------------------------------
 # Parameter tables (the single source of truth). Kinds beyond params.py: "strlist" = array of
@@ -657,6 +663,7 @@ def parse_scene(data: dict, path=None) -> Scene:
     obstacles = _parse_obstacles(ctx, data, {w.name for w in walls}, sim.particle_radius)
     output = OutputConfig(**_read_table(ctx, _section(ctx, data, "output"), OUTPUT, "output"))
     domain = _resolve_domain(ctx, domain, sim, blocks, walls, obstacles)
+    _check_resolution(ctx, sim.particle_radius, domain)
     _check_geometry(ctx, domain, blocks, walls)
     return Scene(Path(path) if path is not None else None, sim, domain, solver, fluid, blocks, walls,
                  output, copy.deepcopy(data), obstacles)
@@ -710,6 +717,9 @@ def _parse_fluid(ctx, raw: dict) -> MaterialConfig:
     methods = tuple(VORTICITY_METHODS)
     v = _read_table(ctx, raw, MATERIAL, "fluid", extra=methods)
     _identifier(ctx, v["name"], "fluid.name")
+    if v["name"] in RESERVED_PRIMS:
+        ctx.fail("fluid.name", f"{v['name']!r} is reserved for /World/{v['name']} in the USD output "
+                               f"(reserved: {', '.join(RESERVED_PRIMS)})")
     tables = {}
     for m in raw:
         if m in methods:
@@ -941,11 +951,27 @@ def _overlaps(box, other, dim) -> bool:
     return all(min(box[1][a], other[1][a]) - max(box[0][a], other[0][a]) > TOL for a in range(dim))
 
 
+def _check_resolution(ctx, radius: float, domain: DomainConfig) -> None:
+    """The particle radius is representable: at least MIN_RADIUS and, with float32 positions, a spacing
+    2r of at least POSITION_RESOLUTION times the largest domain coordinate [m]."""
+    if radius < MIN_RADIUS:
+        ctx.fail("simulation.particle_radius", f"must be >= {MIN_RADIUS:g} m, got {radius:g}")
+    size = max(abs(c) for c in domain.min + domain.max)
+    if 2.0 * radius < POSITION_RESOLUTION * size:
+        ctx.fail("simulation.particle_radius", f"{radius:g} m is too small for a domain reaching {size:g} m: float32 "
+                 f"positions need a spacing 2r >= {POSITION_RESOLUTION:g} x {size:g} m (r >= {0.5 * POSITION_RESOLUTION * size:g} m)")
+
+
 def _check_geometry(ctx, domain: DomainConfig, blocks: list, walls: list) -> None:
-    """Fluid inside the explicit domain, inside every container, outside every solid box."""
+    """Fluid inside the explicit domain, inside every container, outside every solid box; box-shaped
+    fluid blocks do not overlap each other (mesh-shaped ones are checked particle by particle, model.py)."""
     dim = ctx.dim
     for i, b in enumerate(blocks):
         key, box = f"fluid_blocks[{i}]", (b.min, b.max)
+        for j, other in enumerate(blocks[:i]):
+            if b.mesh is None and other.mesh is None and _overlaps(box, (other.min, other.max), dim):
+                ctx.fail(key, f"overlaps fluid_blocks[{j}]: block {_fmt_vec(b.min)}..{_fmt_vec(b.max)} and "
+                              f"{_fmt_vec(other.min)}..{_fmt_vec(other.max)} would put particles on top of each other")
         if domain.explicit and not _inside(box, (domain.min, domain.max), dim):
             ctx.fail(key, f"outside the domain: block {_fmt_vec(b.min)}..{_fmt_vec(b.max)} is not inside "
                           f"domain {_fmt_vec(domain.min)}..{_fmt_vec(domain.max)}")

@@ -8,6 +8,8 @@ so the fluid's rest distance from it is about 2.2 r rather than the lattice's 2 
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 FACE_ORDER = ("-x", "+x", "-y", "+y", "-z", "+z")
@@ -47,26 +49,65 @@ def _axis_points(lo: float, hi: float, spacing: float, layers: int) -> np.ndarra
     return lo + s * (k + 0.5)
 
 
+def _axis_beyond(coords: np.ndarray, lo: float, hi: float, depth: float, inside: bool):
+    """Per axis: masks of the lattice coordinates beyond the low and the high face (outside the box
+    for a container, within `depth` of a face for a solid box)."""
+    if inside:
+        return coords < lo, coords > hi
+    return coords < lo + depth, coords > hi - depth
+
+
+def _shell_grid(coords: list, beyond: list) -> np.ndarray:
+    """Points (k, d) of the lattice coords[0] x coords[1] x ... that are beyond a face on some axis, in
+    the lattice's C (meshgrid "ij") order: the shell only, never the box's volume."""
+    sizes = tuple(len(c) for c in coords)
+    parts = []
+    for a, (below, above) in enumerate(beyond):
+        idx = np.flatnonzero(below | above)
+        if len(idx):
+            ranges = [np.arange(n) for n in sizes]
+            ranges[a] = idx
+            parts.append(np.ravel_multi_index([g.ravel() for g in np.meshgrid(*ranges, indexing="ij")], sizes))
+    flat = np.unique(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+    index = np.unravel_index(flat, sizes)
+    return np.stack([c[i] for c, i in zip(coords, index)], axis=1) if len(flat) else np.zeros((0, len(coords)))
+
+
+def box_wall_count(lo, hi, *, spacing: float, layers: int, inside: bool, dimension: int) -> float:
+    """Upper bound of `box_wall_particles`' count (every face sampled), as a float (inf when the
+    lattice cannot be counted), computed without building it."""
+    counts, inner = [], []
+    for a in range(dimension):
+        n = (hi[a] - lo[a]) / spacing
+        if not math.isfinite(n) or n > 1e15:
+            return math.inf
+        n = max(1, int(round(n)))
+        counts.append(n + 2 * layers if inside else n)
+        inner.append(n if inside else max(0, n - 2 * layers))
+    return float(math.prod(counts) - math.prod(inner))
+
+
 def box_wall_particles(lo, hi, *, spacing: float, layers: int, inside: bool, faces, dimension: int,
                        offset: float | None = None) -> np.ndarray:
     """Boundary particle positions [m], shape (n, 3), for the listed faces of the box [lo, hi].
 
     Edge and corner particles belong to the first face in FACE_ORDER they lie beyond, so two walls on
-    the same box with complementary face lists (a container and its sliding lid) never overlap.
+    the same box with complementary face lists (a container and its sliding lid) never overlap. Only the
+    lattice points of the shell are built (memory in proportion to the result, not the box volume).
     """
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     axes = range(dimension)
     ext = layers if inside else 0
+    depth = layers * spacing
     coords = [_axis_points(lo[a], hi[a], spacing, ext) for a in axes]
-    grid = np.stack([g.ravel() for g in np.meshgrid(*coords, indexing="ij")], axis=1)
+    grid = _shell_grid(coords, [_axis_beyond(coords[a], lo[a], hi[a], depth, inside) for a in axes])
     if dimension == 2:
         grid = np.concatenate([grid, np.zeros((grid.shape[0], 1))], axis=1)
     if inside:
         below = grid[:, :dimension] < lo[:dimension]
         above = grid[:, :dimension] > hi[:dimension]
     else:
-        depth = layers * spacing
         below = grid[:, :dimension] < lo[:dimension] + depth
         above = grid[:, :dimension] > hi[:dimension] - depth
     beyond = np.zeros((grid.shape[0], 6), dtype=bool)
@@ -94,6 +135,17 @@ def box_wall_particles(lo, hi, *, spacing: float, layers: int, inside: bool, fac
     moved[:, :dimension] -= sign * shift * beyond[:, 0 : 2 * dimension : 2]
     moved[:, :dimension] += sign * shift * beyond[:, 1 : 2 * dimension : 2]
     return moved[keep]
+
+
+def fluid_block_count(lo, hi, *, spacing: float, dimension: int) -> float:
+    """`fluid_block_particles`' count as a float (inf when it cannot be counted), without building it."""
+    total = 1.0
+    for a in range(dimension):
+        n = (hi[a] - lo[a]) / spacing + 1e-6
+        if not math.isfinite(n) or n > 1e15:
+            return math.inf
+        total *= math.floor(n)
+    return total
 
 
 def fluid_block_particles(lo, hi, *, spacing: float, dimension: int) -> np.ndarray:
