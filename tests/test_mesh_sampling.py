@@ -233,3 +233,23 @@ def test_damaged_cache_file_is_resampled(tmp_path, monkeypatch):
     again, hit = meshes.cached_surface_samples(shape, 0.05)
     assert not hit and np.array_equal(again, first)
     assert meshes.cached_surface_samples(shape, 0.05)[1]
+
+
+@pytest.mark.parametrize("bad", ["wrong_shape", "wrong_dtype", "not_finite", "empty", "pickled_object"])
+def test_cache_file_of_the_wrong_shape_is_resampled(bad, tmp_path, monkeypatch):
+    """A cache file that loads but is not a finite (n, 3) float64 array (another shape, type, NaNs, no
+    rows, a pickled object) is a miss: sampled again, the file replaced, the next call a hit."""
+    from warpsph.boundary import mesh as meshes
+
+    monkeypatch.setenv("WARPSPH_CACHE", str(tmp_path))
+    shape = meshes.primitive_mesh("box", size=(0.3, 0.3, 0.3))
+    first, _ = meshes.cached_surface_samples(shape, 0.05)
+    (cached,) = list(tmp_path.rglob("*.npy"))
+    wrong = {"wrong_shape": first.reshape(-1)[: 2 * (first.size // 2)].reshape(-1, 2), "wrong_dtype": first.astype(np.float32),
+             "not_finite": np.where(np.arange(len(first))[:, None] == 3, np.nan, first), "empty": np.zeros((0, 3)),
+             "pickled_object": np.array([{"x": 1}], dtype=object)}[bad]
+    np.save(cached, wrong, allow_pickle=True)
+    again, hit = meshes.cached_surface_samples(shape, 0.05)
+    assert not hit and np.array_equal(again, first)
+    assert np.array_equal(np.load(cached), first)
+    assert meshes.cached_surface_samples(shape, 0.05)[1]

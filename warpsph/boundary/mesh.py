@@ -578,10 +578,22 @@ def cache_dir():
     return Path(os.environ.get("WARPSPH_CACHE") or Path.home() / ".cache" / "warpsph") / "boundary"
 
 
+def _load_samples(path):
+    """Samples (n, 3) float64, finite, n > 0, from a cache file; None when it is missing, damaged or of
+    another shape or type (then the caller samples again and replaces it)."""
+    try:
+        a = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    ok = isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 2 and a.shape[0] > 0 and a.shape[1] == 3
+    return a if ok and np.all(np.isfinite(a)) else None
+
+
 def cached_surface_samples(mesh, spacing: float, *, layers: int = 1, inward: bool = True, seed: int = 0):
     """`sample_mesh_surface` through a cache keyed by the mesh content (world-space vertices and faces),
     spacing, layers, side, seed and sampler version; returns (samples, hit). A rerun starts at once;
-    an unwritable cache folder only costs the sampling time."""
+    an unwritable cache folder only costs the sampling time, and a cache file that is not a finite
+    (n, 3) float64 array is sampled again and replaced."""
     import hashlib
     import os
 
@@ -590,10 +602,9 @@ def cached_surface_samples(mesh, spacing: float, *, layers: int = 1, inward: boo
     key.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     key.update(repr((float(spacing), int(layers), bool(inward), int(seed), SAMPLER_VERSION)).encode())
     path = cache_dir() / f"{key.hexdigest()[:32]}.npy"
-    try:
-        return np.load(path, allow_pickle=False), True
-    except (OSError, ValueError, EOFError):  # missing or damaged cache file: sample again
-        pass
+    cached = _load_samples(path)
+    if cached is not None:
+        return cached, True
     samples = sample_mesh_surface(mesh, spacing, layers=layers, inward=inward, seed=seed)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
