@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from . import warp_runtime
 from .parallel import REDUCTION_SLOTS, launch_particles
 from .sph import KernelParams, store_pair
 
@@ -152,7 +153,7 @@ class NeighborList:
         if dimension == 2:
             dims[2] = 1
         self.cell = self.h  # measured: h/2 cells cost 1.7x more on the CPU
-        wp.init()
+        warp_runtime.init()
         self.grid = wp.HashGrid(*dims, device=device)
         self.stride = 48 if dimension == 3 else 24
         self.offsets = None
@@ -320,7 +321,7 @@ def any_within(query, points, radius: float, device: str = "cpu") -> np.ndarray:
     """Host helper: mask (n,) of query points (n, 3) with a point of `points` (m, 3) closer than radius."""
     if len(points) == 0 or len(query) == 0:
         return np.zeros(len(query), dtype=bool)
-    wp.init()
+    warp_runtime.init()
     q = wp.array(np.asarray(query, dtype=np.float32), dtype=wp.vec3, device=device)
     p = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3, device=device)
     grid = wp.HashGrid(128, 128, 128, device=device)

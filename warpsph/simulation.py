@@ -25,6 +25,7 @@ from .solvers import SOLVERS
 from .solvers.base import GRAPH_MODES
 from .sph import curl_velocity_kernel
 from .timers import PhaseTimers
+from . import warp_runtime
 
 
 @contextlib.contextmanager
@@ -77,7 +78,7 @@ class Simulation:
     """
 
     def __init__(self, scene, device: str = "cpu", *, profile: bool = False, graph: str = "auto"):
-        wp.init()
+        warp_runtime.init()
         try:
             self.device = str(wp.get_device(device))
         except Exception as e:  # warp raises plain RuntimeError/ValueError for unknown devices
