@@ -1,14 +1,20 @@
 """The `warpsph` command: run a scene, or print its resolved parameters (`info`).
 
-Errors a user can cause print one line (`warpsph: error: ...`) and exit with status 2; an interrupted
-run (Ctrl-C) keeps every frame written so far and exits with status 130.
+Errors a user can cause print one line (`warpsph: error: <file>: <key>: <reason>`) and exit with status
+2, leaving no file behind. A run stopped by SIGINT (Ctrl-C), SIGTERM or SIGHUP keeps every frame written
+so far and exits with status 128 + the signal number (130, 143, 129); the handlers are installed
+before the heavy imports, so a signal in the first second is not lost either (interrupts.py).
 """
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+
+from . import interrupts
 
 DEFAULT_SCENE = "splash_3d"
 """Scene `warpsph run` uses without arguments (shipped inside the package)."""
@@ -69,23 +75,90 @@ def resolve_scene_path(arg: str | None) -> Path:
     return path
 
 
-def choose_output(requested: str | None, scene, *, overwrite: bool) -> Path:
-    """The output path: never silently replaces an existing file (a free numbered name is chosen)."""
-    from .errors import WarpsphError
+@dataclass
+class Outputs:
+    """The USD and diagnostics CSV paths of a run; `created`: the empty files reserved for it, as
+    (path, (st_dev, st_ino))."""
+
+    usd: Path
+    csv: Path | None
+    created: tuple = ()
+
+    def release_unused(self) -> None:
+        """Remove the reserved files that are still the empty placeholders created for this run."""
+        for path, ident in self.created:
+            try:
+                st = os.stat(path)
+                if (st.st_dev, st.st_ino) == ident and st.st_size == 0:
+                    os.unlink(path)
+            except OSError:
+                pass
+
+
+def _output_error(path, reason: str):
+    from .errors import OutputError
+
+    return OutputError(path, "--output", reason)
+
+
+def _create_exclusive(path: Path):
+    """Create `path` empty, atomically, only if no file of that name exists: its (st_dev, st_ino), or None."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except FileExistsError:
+        return None
+    except OSError as e:
+        raise _output_error(path, f"cannot create the file: {e.strerror}") from None
+    st = os.fstat(fd)
+    os.close(fd)
+    return st.st_dev, st.st_ino
+
+
+def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs:
+    """The output USD and its diagnostics CSV, reserved together before anything is built: both names
+    are created empty with O_EXCL, so an existing file is never replaced and two runs started together
+    never share a name. If either exists, the next free pair `name.N` is taken and a line says so.
+    With `overwrite`, the requested names are used as they are (not directories). Stale private files of
+    killed runs of these names are removed first."""
+    from .diagnostics import diagnostics_path
+    from .io.usd import remove_stale_private_files
 
     text = requested or scene.output.path or f"{Path(scene.path).stem}.{scene.output.format}"
     path = Path(text)
     if path.suffix not in (".usdc", ".usda", ".usd"):
-        raise WarpsphError(f"--output: {text}: the output must end in .usdc, .usda or .usd")
+        raise _output_error(text, "the output must end in .usdc, .usda or .usd")
     if path.is_dir():
-        raise WarpsphError(f"--output: {text}: is a directory")
-    if path.exists() and not overwrite:
-        for k in range(1, 10000):
-            candidate = path.with_name(f"{path.stem}.{k}{path.suffix}")
-            if not candidate.exists():
-                print(f"warpsph: {path} exists; writing {candidate} instead (--overwrite replaces it)", file=sys.stderr)
-                return candidate
-    return path
+        raise _output_error(text, "is a directory")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise _output_error(text, f"cannot create the folder {path.parent}: {e.strerror}") from None
+    if not path.parent.is_dir():
+        raise _output_error(text, f"{path.parent} is not a folder")
+    remove_stale_private_files(path)
+    want_csv = scene.output.diagnostics
+    if overwrite:
+        csv = diagnostics_path(path) if want_csv else None
+        if csv is not None and csv.is_dir():
+            raise _output_error(csv, "the diagnostics file is a directory")
+        return Outputs(path, csv)
+    for k in range(10000):
+        usd = path if k == 0 else path.with_name(f"{path.stem}.{k}{path.suffix}")
+        csv = diagnostics_path(usd) if want_csv else None
+        usd_id = _create_exclusive(usd)
+        if usd_id is None:
+            continue
+        csv_id = _create_exclusive(csv) if csv is not None else ()
+        if csv_id is None:
+            Outputs(usd, None, ((usd, usd_id),)).release_unused()
+            continue
+        if k:
+            first = [path] + ([diagnostics_path(path)] if csv is not None else [])
+            taken = " and ".join(str(p) for p in first if p.exists()) or str(path)
+            print(f"warpsph: {taken} exists; writing {usd}" + (f" and {csv}" if csv is not None else "")
+                  + " instead (--overwrite replaces it)", file=sys.stderr)
+        return Outputs(usd, csv, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()))
+    raise _output_error(text, "no free name: name.1 to name.9999 exist")
 
 
 def _load(args):
@@ -131,7 +204,14 @@ def _format_dict(d: dict, prefix: str = "") -> str:
 
 def cmd_run(args) -> int:
     scene = _load(args)
-    output = choose_output(args.output, scene, overwrite=args.overwrite)
+    outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite)
+    try:
+        return _run(args, scene, outputs.usd)
+    finally:
+        outputs.release_unused()  # a run that failed before its first frame leaves no file
+
+
+def _run(args, scene, output: Path) -> int:
     from .simulation import Simulation
 
     sim = Simulation(scene, device=args.device, graph=args.graph)
@@ -157,15 +237,19 @@ def cmd_run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
+    if summary.interrupted and args.quiet:
+        print(f"warpsph: interrupted by {interrupts.signal_name(summary.signal)}: wrote {summary.frames} frames to "
+              f"{summary.output}" + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else ""),
+              file=sys.stderr)
     if not args.quiet:
-        status = "interrupted" if summary.interrupted else "done"
+        status = f"interrupted by {interrupts.signal_name(summary.signal)}" if summary.interrupted else "done"
         print(f"warpsph: {status}: {summary.steps} steps, {summary.simulated_time:.4g} s simulated in {summary.wall_seconds:.1f} s wall "
               f"({summary.wall_seconds / max(summary.simulated_time, 1e-12):.2f} s per simulated s), "
               f"mean solver iterations {summary.mean_pressure_iterations:.1f} (divergence {summary.mean_divergence_iterations:.1f}), "
               f"max density error {100 * summary.max_density_error:.2f} % on {sim.device}, {_graph_summary(sim.solver, summary.steps)}\n"
               f"warpsph: wrote {summary.frames} frames to {summary.output}"
               + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else ""))
-    return 130 if summary.interrupted else 0
+    return 128 + summary.signal if summary.interrupted else 0
 
 
 def _graph_summary(solver, steps: int) -> str:
@@ -182,24 +266,46 @@ def cmd_scenes(args) -> int:
     return 0
 
 
+def _import_runtime() -> None:
+    """Load Warp, USD and the simulation modules up front (inside `interrupts.held()`: pxr's module
+    set-up would catch a Ctrl-C raised in it) and start Warp quietly."""
+    import tqdm  # noqa: F401
+
+    import warp as wp
+
+    from . import simulation, warp_runtime  # noqa: F401
+    from .io import usd  # noqa: F401
+
+    wp.config.log_level = wp.LOG_WARNING  # no banner or module-load lines on stdout
+    warp_runtime.init()
+
+
 def main(argv=None) -> int:
+    previous = interrupts.install()  # before anything heavy is imported
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as e:  # also SIGTERM, SIGHUP (interrupts.Interrupted)
+        print(f"warpsph: interrupted by {interrupts.signal_name(getattr(e, 'signum', 2))}", file=sys.stderr)
+        return interrupts.exit_status(e)
+    finally:
+        interrupts.restore(previous)
+
+
+def _main(argv) -> int:
     from .errors import WarpsphError
 
+    with interrupts.held():
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as e:  # argparse: usage errors (2), --help (0)
+            return int(e.code or 0)
+        if args.command in ("run", "info"):
+            _import_runtime()
     try:
-        args = build_parser().parse_args(argv)
-    except SystemExit as e:  # argparse: usage errors (2), --help (0)
-        return int(e.code or 0)
-    try:
-        import warp as wp
-
-        wp.config.log_level = wp.LOG_WARNING  # no banner or module-load lines on stdout
         return {"run": cmd_run, "info": cmd_info, "scenes": cmd_scenes}[args.command](args)
     except WarpsphError as e:
         print(f"warpsph: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("warpsph: interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 
 import numpy as np
@@ -53,20 +54,48 @@ def flatten(row: dict) -> dict:
     return out
 
 
+def diagnostics_path(output) -> Path:
+    """The diagnostics CSV beside a USD output: <output stem>.diagnostics.csv."""
+    return Path(output).with_suffix(".diagnostics.csv")
+
+
 class DiagnosticsWriter:
-    """CSV beside the USD output, one row per frame, flushed every frame (an interrupted run keeps its rows)."""
+    """CSV beside the USD output, one row per frame, written through to the file every frame (an
+    interrupted run keeps its rows). A row that cannot be written whole (a full disk) is cut off again,
+    and `drop_last()` removes the last row (its frame's USD sample failed), so the file always ends
+    with a complete row."""
 
     def __init__(self, path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=COLUMNS, extrasaction="ignore")
-        self._writer.writeheader()
-        self._file.flush()
+        self._file = open(self.path, "wb", buffering=0)  # not a text file: a failed write leaves no buffer behind
+        self._last_start = None  # offset of the last row
+        self._append(",".join(COLUMNS) + "\r\n")
+
+    def _append(self, text: str) -> int:
+        start = self._file.tell()
+        data = text.encode()
+        try:
+            done = 0
+            while done < len(data):
+                done += self._file.write(data[done:])
+        except OSError as e:
+            self._file.truncate(start)
+            self._file.seek(start)
+            raise OSError(e.errno, e.strerror, str(self.path)) from None
+        return start
 
     def write(self, row: dict) -> None:
-        self._writer.writerow(flatten(row))
-        self._file.flush()
+        buf = io.StringIO()
+        csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore").writerow(flatten(row))
+        self._last_start = self._append(buf.getvalue())
+
+    def drop_last(self) -> None:
+        """Remove the row written last (once; the header stays)."""
+        if self._last_start is not None:
+            self._file.truncate(self._last_start)
+            self._file.seek(self._last_start)
+            self._last_start = None
 
     def close(self) -> None:
         if not self._file.closed:

@@ -5,6 +5,12 @@ class WarpsphError(Exception):
     """Base class of every error warpsph reports to a user (one line, no traceback)."""
 
 
+def _located(path, key, reason) -> str:
+    """'<file>: <key>: <reason>' (the key left out when there is none)."""
+    where = f"{path}: {key}" if key else f"{path}"
+    return f"{where}: {reason}"
+
+
 class SceneError(WarpsphError):
     """A scene file (or an override) is malformed: names the file, the key path and the reason."""
 
@@ -12,8 +18,16 @@ class SceneError(WarpsphError):
         self.path = str(path) if path is not None else "<scene>"
         self.key = key
         self.reason = reason
-        where = f"{self.path}: {key}" if key else self.path
-        super().__init__(f"{where}: {reason}")
+        super().__init__(_located(self.path, key, reason))
+
+
+class OutputError(WarpsphError):
+    """An output file cannot be created or written (a file in the way, a read-only folder, a full
+    disk): names the file, the option that chose it (--output) and the reason."""
+
+    def __init__(self, path, key, reason):
+        self.path, self.key, self.reason = str(path), key, reason
+        super().__init__(_located(self.path, key, reason))
 
 
 class SimulationError(WarpsphError):

@@ -1,10 +1,9 @@
 """Simulation: builds Model, State and Solver from a Scene, steps it, writes frames and diagnostics."""
 from __future__ import annotations
 
-import contextlib
 import math
+import os
 import signal
-import threading
 import time as _time
 import warnings
 from dataclasses import dataclass, field
@@ -13,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .diagnostics import DiagnosticsWriter, frame_diagnostics
-from .errors import SimulationError, WarpsphError
+from . import interrupts
+from .diagnostics import DiagnosticsWriter, diagnostics_path, frame_diagnostics
+from .errors import OutputError, SimulationError, WarpsphError
 from .forces import VORTICITY_METHODS
 from .forces.viscosity import ForceViscosity
 from .shifting import ParticleShifting
@@ -28,24 +28,7 @@ from .timers import PhaseTimers
 from . import warp_runtime
 
 
-@contextlib.contextmanager
-def _interrupt_deferred():
-    """Hold Ctrl-C (SIGINT) until the block ends, so a frame is written whole: its USD sample and its
-    diagnostics row together, or neither. Only the main thread can take signals; elsewhere a no-op."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)  # None: set outside Python
-    if caught:  # deliver it now as the previous handler would have (SIG_IGN: dropped)
-        if callable(previous):
-            previous(signal.SIGINT, None)
-        elif previous in (signal.SIG_DFL, None):
-            raise KeyboardInterrupt
+_interrupt_deferred = interrupts.deferred  # a frame is written whole (interrupts.py)
 
 
 @dataclass
@@ -62,6 +45,7 @@ class RunSummary:
     output: str | None = None
     diagnostics_path: str | None = None
     interrupted: bool = False
+    signal: int = 0  # the signal that interrupted the run (signal.SIGINT for Ctrl-C), 0 if none
     phase_seconds: dict = field(default_factory=dict)
 
 
@@ -240,26 +224,20 @@ class Simulation:
     def run(self, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
             progress=None, diagnostics: bool | None = None) -> RunSummary:
         """Integrate to end_time [s] (scene default), writing a frame every 1/fps s to `output` (.usdc/.usda;
-        None: no file) and diagnostics CSV beside it. `progress(sim)` is called after every step."""
+        None: no file; an existing file there is replaced) and the diagnostics CSV beside it. `progress(sim)`
+        is called after every step. Ctrl-C (KeyboardInterrupt) ends the run with `interrupted` set and
+        every frame so far kept. An output that cannot be written raises OutputError after closing the
+        files: every frame before the failure stays readable, with as many CSV rows; a run that wrote
+        no frame leaves no file."""
         end = float(end_time if end_time is not None else self.config.end_time)
         fps = float(fps if fps is not None else self.config.fps)
-        writer = diag_writer = None
         summary = RunSummary(output=str(output) if output else None)
-        if output is not None:
-            from .io.usd import UsdWriter
-
-            writer = UsdWriter(output, fps=fps, dimension=self.model.dimension, fluid_name=self.scene.fluid.name,
-                               particle_radius=self.model.particle_radius, ascii=ascii)
-            self._write_walls(writer)
-            want_diag = self.scene.output.diagnostics if diagnostics is None else diagnostics
-            if want_diag:
-                diag_path = Path(output).with_suffix(".diagnostics.csv")
-                diag_writer = DiagnosticsWriter(diag_path)
-                summary.diagnostics_path = str(diag_path)
+        writer, diag_writer = self._open_outputs(output, fps, ascii, diagnostics, summary)
         wall0 = _time.perf_counter()
         frame = int(round(self.time * fps))
         total_p = total_d = 0
         steps_start = self.step_count
+        failure = None
         try:
             self._emit_frame(frame, writer, diag_writer, summary)
             while self.time < end - 1e-9 * max(end, 1.0):
@@ -272,20 +250,73 @@ class Simulation:
                         progress(self)
                 frame += 1
                 self._emit_frame(frame, writer, diag_writer, summary)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as e:
             summary.interrupted = True
+            summary.signal = getattr(e, "signum", signal.SIGINT)
+        except OSError as e:
+            failure = e
         finally:
-            if writer is not None:
-                writer.close()
-            if diag_writer is not None:
-                diag_writer.close()
+            self._close_outputs(writer, diag_writer, summary)
             summary.steps = self.step_count - steps_start
             summary.simulated_time = self.time
             summary.wall_seconds = _time.perf_counter() - wall0
             summary.mean_pressure_iterations = total_p / max(summary.steps, 1)
             summary.mean_divergence_iterations = total_d / max(summary.steps, 1)
             summary.phase_seconds = dict(self.timers.seconds)
+        if failure is not None:
+            raise _output_error(failure, output, summary.frames) from None
         return summary
+
+    def _open_outputs(self, output, fps: float, ascii, diagnostics, summary: RunSummary):
+        """(UsdWriter, DiagnosticsWriter) for `output`, either None; the CSV is created first (it fails
+        fast on a directory in the way); a failure removes whatever was created and raises OutputError."""
+        if output is None:
+            return None, None
+        from .io.usd import UsdWriter
+
+        want_diag = self.scene.output.diagnostics if diagnostics is None else diagnostics
+        diag_path = diagnostics_path(output)
+        writer = diag_writer = None
+        try:
+            if want_diag:
+                diag_writer = DiagnosticsWriter(diag_path)
+                summary.diagnostics_path = str(diag_path)
+            writer = UsdWriter(output, fps=fps, dimension=self.model.dimension, fluid_name=self.scene.fluid.name,
+                               particle_radius=self.model.particle_radius, ascii=ascii)
+            self._write_walls(writer)
+        except BaseException as e:
+            self._discard_outputs(writer, diag_writer, output)
+            if isinstance(e, OSError):
+                raise _output_error(e, output, 0) from None
+            raise
+        return writer, diag_writer
+
+    def _close_outputs(self, writer, diag_writer, summary: RunSummary) -> None:
+        """Close both files (a signal during the close is held, then ends the run as interrupted); a
+        run that wrote no frame removes them."""
+        try:
+            with _interrupt_deferred():
+                if summary.frames == 0 and summary.output:
+                    self._discard_outputs(writer, diag_writer, summary.output)
+                    return
+                if writer is not None:
+                    writer.close()
+                if diag_writer is not None:
+                    diag_writer.close()
+        except KeyboardInterrupt as e:
+            summary.interrupted = True
+            summary.signal = summary.signal or getattr(e, "signum", signal.SIGINT)
+
+    @staticmethod
+    def _discard_outputs(writer, diag_writer, output) -> None:
+        """Close and remove the files a run created (it wrote no frame)."""
+        if diag_writer is not None:
+            diag_writer.close()
+            _remove(diag_writer.path)
+        if writer is not None:
+            writer._failed = True  # nothing to save: drop the private files
+            writer.close()
+            _remove(output)
 
     def _write_walls(self, writer) -> None:
         for g in self.model.boundary_groups:
@@ -296,6 +327,16 @@ class Simulation:
         if self.scene.output.boundary_particles and self.model.boundary_count:
             writer.add_boundary_points("particles", self.model.boundary_position.numpy(), 2.0 * self.model.particle_radius)
 
+    def _write_usd_frame(self, writer, frame: int, f: dict) -> None:
+        for g in self.model.boundary_groups:
+            if g.moving:
+                writer.set_obstacle_transform(g.name, frame, g.transform(self.time))
+        primvars = {"density": f["density"], "pressure": f["pressure"], "vorticity": f["vorticity"],
+                    "vorticityMagnitude": np.linalg.norm(f["vorticity"], axis=1)}
+        if "angular_velocity" in f:
+            primvars["angularVelocity"] = f["angular_velocity"]
+        writer.write_frame(frame, positions=f["position"], velocities=f["velocity"], ids=f["id"], primvars=primvars)
+
     def _emit_frame(self, frame: int, writer, diag_writer, summary: RunSummary) -> None:
         with self.timers.phase("output"), _interrupt_deferred():
             d, f = self.diagnostics()
@@ -303,19 +344,32 @@ class Simulation:
             d["frame"] = frame
             self.frame_diagnostics.append(d)
             summary.max_density_error = max(summary.max_density_error, d["max_density_error"])
-            if writer is not None:
-                for g in self.model.boundary_groups:
-                    if g.moving:
-                        writer.set_obstacle_transform(g.name, frame, g.transform(self.time))
-                primvars = {"density": f["density"], "pressure": f["pressure"], "vorticity": f["vorticity"],
-                            "vorticityMagnitude": np.linalg.norm(f["vorticity"], axis=1)}
-                if "angular_velocity" in f:
-                    primvars["angularVelocity"] = f["angular_velocity"]
-                writer.write_frame(frame, positions=f["position"], velocities=f["velocity"], ids=f["id"], primvars=primvars)
-                summary.frames += 1
             if diag_writer is not None:
                 diag_writer.write(d)
+            if writer is not None:
+                try:
+                    self._write_usd_frame(writer, frame, f)
+                except OSError:
+                    if diag_writer is not None:
+                        diag_writer.drop_last()  # the CSV keeps one row per frame in the USD
+                    raise
+                summary.frames += 1
         if d["max_density_error"] > self.config.max_density_error_abort and self.step_count > 0:
             raise SimulationError(f"max density error {100 * d['max_density_error']:.1f} % exceeds "
                                   f"simulation.max_density_error_abort = {100 * self.config.max_density_error_abort:.1f} %; "
                                   f"the run blew up (try a smaller dt_max or cfl)", step=self.step_count, time=self.time)
+
+
+def _remove(path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def _output_error(e: OSError, output, frames: int) -> OutputError:
+    """A one-line OutputError for an OSError of the writers: the file, 'output', the reason and what was kept."""
+    reason = e.strerror or str(e)
+    kept = f"; the {frames} frames written before it are kept" if frames else "; nothing was written"
+    csv_file = e.filename is not None and str(e.filename).endswith(".diagnostics.csv")
+    return OutputError(e.filename if csv_file else output, "output", f"cannot write: {reason}{kept}")

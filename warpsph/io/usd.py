@@ -47,9 +47,12 @@ always complete.  Durability against power loss (fsync) is not attempted.
 
 from __future__ import annotations
 
+import errno
+import glob
 import itertools
 import os
 import pathlib
+import re
 import shutil
 import struct
 import time
@@ -68,6 +71,7 @@ _CRATE_IDENT = b"PXR-USDC"
 _CRATE_BOOTSTRAP_SIZE = 88  # sizeof(Usd_CrateFile::_BootStrap)
 _COPY_CHUNK = 8 << 20
 _SLOW_TEXT_SAVE_S = 1.0
+_SPACE_MARGIN = 256 << 10  # bytes kept free beyond a save's estimate
 _seq = itertools.count()
 
 
@@ -123,6 +127,44 @@ def _silent_unlink(p):
         pass
     except OSError:
         pass
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. another user's process
+        return True
+    return True
+
+
+def remove_stale_private_files(path) -> list:
+    """Remove the private files (``<name>.tmp-<pid>-<n>.*``) that writers of ``path``, or of its numbered
+    siblings ``<stem>.<k><suffix>``, left behind when they were killed: those whose process no longer
+    runs. Returns the removed paths."""
+    path = pathlib.Path(path)
+    name = re.compile(re.escape(path.stem) + r"(\.\d+)?" + re.escape(path.suffix) + r"\.tmp-(\d+)-\d+\.")
+    removed = []
+    try:
+        entries = os.listdir(path.parent)
+    except OSError:
+        return removed
+    for entry in entries:
+        m = name.match(entry)
+        if m and int(m.group(2)) != os.getpid() and not _pid_alive(int(m.group(2))):
+            _silent_unlink(path.parent / entry)
+            removed.append(path.parent / entry)
+    return removed
+
+
+def _free_bytes(folder) -> float:
+    """Bytes free to this user in the file system holding `folder` (inf when it cannot be told)."""
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return float("inf")
+    return float(st.f_bavail) * st.f_frsize
 
 
 def _vec3(v, what):
@@ -246,20 +288,36 @@ class UsdWriter:
         self._warned_slow = False
         self._end = 0
         self._closed = False
+        self._failed = False  # a save failed: close() keeps the published file as it is
+        self._frame_bytes = 0  # bytes of the frame about to be saved
         self._primvars = {}  # name -> (UsdGeom.Primvar, ncomp)
         self.save_seconds = 0.0  # total wall time spent saving/publishing
         self.last_save_seconds = 0.0
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_private_files(self.path)
         base = f"{self.path.name}.tmp-{os.getpid()}-{next(_seq)}"
         self._link_tmp = self.path.with_name(base + ".link")
-        if ascii:
+        self._base = base
+        self._work = None
+        self._mirrors = []
+        try:
+            self._open(base)
+        except BaseException:  # nothing private is left behind
+            self._closed = True
+            self._release()
+            raise
+
+    def _open(self, base):
+        """Create the layer (and, for .usdc, its private working file), build the stage and publish it."""
+        if self.ascii:
             self._work = None
             self._export_tmp = self.path.with_name(base + ".usda")
             self._layer = Sdf.Layer.CreateAnonymous("warpsph.usda")
         else:
             self._work = self.path.with_name(base + ".work.usdc")
             _silent_unlink(self._work)
+            self._check_space()
             self._layer = Sdf.Layer.CreateNew(str(self._work))
             if self._layer is None:
                 raise OSError(f"cannot create USD working file {self._work}")
@@ -472,16 +530,34 @@ class UsdWriter:
             self._frames_written += 1
         self._end = max(self._end, frame)
         self._stage.SetEndTimeCode(self._end)
+        self._frame_bytes = sum(np.asarray(a).nbytes for a in (pos, velocities, ids, *(primvars or {}).values()))
         self._save()
 
     # ------------------------------------------------------------------ saving
 
+    def _check_space(self):
+        """Raise OSError(ENOSPC) unless the file system has room for a save: USD's crate writer crashes
+        the process (SIGSEGV) on a full disk. A save may write the whole file again (a text export, a
+        crate rewrite) plus the new frame and its private copies: 2 x the file + 8 x the frame + 256 kB."""
+        current = self._work if self._work is not None and self._work.exists() else self.path
+        size = current.stat().st_size if current.exists() else 0
+        need = 2 * size + 8 * self._frame_bytes + _SPACE_MARGIN
+        free = _free_bytes(self.path.parent)
+        if free < need:
+            raise OSError(errno.ENOSPC, f"no space left on device ({free / 1e6:.2f} MB free, a save needs about "
+                                        f"{need / 1e6:.2f} MB)", str(self.path))
+
     def _save(self):
         t0 = time.perf_counter()
-        if self.ascii:
-            self._publish_text()
-        else:
-            self._publish_crate()
+        try:
+            self._check_space()
+            if self.ascii:
+                self._publish_text()
+            else:
+                self._publish_crate()
+        except OSError:
+            self._failed = True  # the published file keeps every frame saved before this one
+            raise
         self.last_save_seconds = time.perf_counter() - t0
         self.save_seconds += self.last_save_seconds
         if self.ascii and self.last_save_seconds > _SLOW_TEXT_SAVE_S and not self._warned_slow:
@@ -547,7 +623,12 @@ class UsdWriter:
         """Final save; idempotent."""
         if self._closed:
             return
+        if self._failed:
+            self._closed = True
+            self._release()
+            return
         try:
+            self._check_space()
             if self.ascii:
                 self._save()
             else:
@@ -563,11 +644,13 @@ class UsdWriter:
         self._fluid = self._primvars_api = None
         self._stage = None
         self._layer = None
-        if not self.ascii:
-            for m in self._mirrors:
-                _silent_unlink(m)
-            _silent_unlink(self._work)
-        _silent_unlink(self._link_tmp)
+        for m in self._mirrors:
+            _silent_unlink(m)
+        for p in (self._work, self._link_tmp, getattr(self, "_export_tmp", None)):
+            if p is not None:
+                _silent_unlink(p)
+        for p in self.path.parent.glob(glob.escape(self._base) + ".*"):  # e.g. a save's own temp file, .work.XXXXXX
+            _silent_unlink(p)
 
     def __enter__(self):
         return self
