@@ -123,18 +123,21 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
     from .diagnostics import diagnostics_path
     from .io.usd import remove_stale_private_files
 
+    if requested is not None and not requested.strip():
+        raise _output_error("''", "the output path is empty")
     text = requested or scene.output.path or f"{Path(scene.path).stem}.{scene.output.format}"
     path = Path(text)
     if path.suffix not in (".usdc", ".usda", ".usd"):
         raise _output_error(text, "the output must end in .usdc, .usda or .usd")
     if path.is_dir():
         raise _output_error(text, "is a directory")
+    blocker = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
+    if blocker is not None:
+        raise _output_error(text, f"{blocker} is a file, not a folder")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise _output_error(text, f"cannot create the folder {path.parent}: {e.strerror}") from None
-    if not path.parent.is_dir():
-        raise _output_error(text, f"{path.parent} is not a folder")
     remove_stale_private_files(path)
     want_csv = scene.output.diagnostics
     if overwrite:
