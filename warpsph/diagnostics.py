@@ -79,16 +79,19 @@ class DiagnosticsWriter:
             done = 0
             while done < len(data):
                 done += self._file.write(data[done:])
-        except OSError as e:
+        except OSError:
             self._file.truncate(start)
             self._file.seek(start)
-            raise OSError(e.errno, e.strerror, str(self.path)) from None
+            raise
         return start
 
     def write(self, row: dict) -> None:
         buf = io.StringIO()
         csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore").writerow(flatten(row))
-        self._last_start = self._append(buf.getvalue())
+        try:
+            self._last_start = self._append(buf.getvalue())
+        except OSError as e:  # name the file (a failed write does not)
+            raise OSError(e.errno, e.strerror, str(self.path)) from None
 
     def drop_last(self) -> None:
         """Remove the row written last (once; the header stays)."""
