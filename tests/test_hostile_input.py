@@ -262,3 +262,58 @@ def test_output_in_a_read_only_folder(suffix, read_only_dir, tmp_path, monkeypat
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"warpsph: error: {out}: --output: cannot create the file"), lines
     assert listing(tmp_path) == before
+
+
+def test_info_prints_the_estimate_and_refuses_an_oversized_scene(tmp_path, capsys):
+    """`info` prints the size estimate before the counts; an oversized radius is the same one-line error as `run`."""
+    (tmp_path / "s.toml").write_text(GOOD)
+    assert cli(["info", str(tmp_path / "s.toml")]) == 0
+    assert "estimate: about 25 fluid and " in capsys.readouterr().out
+    assert cli(["info", str(tmp_path / "s.toml"), "--set", "simulation.particle_radius=3e-6"]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and "s.toml: simulation.particle_radius: particle_radius = 3e-06 m gives about" in lines[0], lines
+
+
+def test_estimate_bounds_the_built_counts():
+    """The estimate (no particle built) is an upper bound of the counts the builder makes, and not far above."""
+    from pathlib import Path
+
+    from warpsph import load_scene
+    from warpsph.model import ModelBuilder
+
+    root = Path(__file__).resolve().parents[1] / "scenes"
+    for name in ("hydrostatic_2d", "dam_break", "obstacle"):
+        builder = ModelBuilder(load_scene(root / f"{name}.toml", overrides=["simulation.particle_radius=0.04"]))
+        est = builder.estimate()
+        fluid, boundary = len(builder.fluid_positions()[0]), len(builder.boundary_particles()[0])
+        assert fluid <= est.fluid <= 1.5 * fluid + 10, name
+        assert boundary <= est.boundary <= 2.5 * boundary + 100, name
+
+
+def test_box_wall_sampler_does_not_fill_the_volume():
+    """A 1 m container at spacing 4 mm (15.6 M lattice points inside, 0.38 M on the shell): the sampler's
+    peak memory is a few times its result, not the volume (it took 6.7 GB for such a box before)."""
+    import tracemalloc
+
+    from warpsph.boundary.sampling import box_wall_particles
+
+    tracemalloc.start()
+    p = box_wall_particles((0, 0, 0), (1, 1, 1), spacing=0.004, layers=1, inside=True, faces=("-x", "+x", "-y", "+y", "-z", "+z"),
+                           dimension=3)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert len(p) == 6 * 250 * 250 + 12 * 250 + 8
+    assert peak < 12 * p.nbytes, peak
+
+
+def test_no_native_warning_before_the_error(tmp_path):
+    """Through a real process (where Warp's native CUDA-driver notice would land on stderr first): the
+    error is the only line."""
+    import sys
+
+    (tmp_path / "s.toml").write_text(edit(GOOD, "fluid]\n", 'fluid]\nname = "Walls"\n'))
+    proc = subprocess.run([sys.executable, "-m", "warpsph", "run", "s.toml", "-q", "--device", "cpu"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines() == ["warpsph: error: s.toml: fluid.name: 'Walls' is reserved for /World/Walls in the USD "
+                                        "output (reserved: Walls, Boundary, Obstacles)"]
