@@ -20,34 +20,59 @@ of contents that was already overwritten: a corrupt file.  Text (``.usda``)
 saves and ``SdfLayer.Export`` do write a sibling temp file and rename it, but
 they rewrite the whole layer every time.
 
-So:
+Saving one growing crate layer every frame is also not linear: each save
+rewrites every time-sampled attribute's list of sample times and value
+offsets (about 16 bytes per frame per attribute) and leaves the previous
+lists behind as garbage, and the open layer keeps the lists' history in
+memory.  4,000 frames of 1,000 particles made a 796 MB file whose compacted
+copy was 184 MB.  Saving the same layer only every K frames costs about
+``16 x attributes x frames / K`` bytes of garbage per frame instead, and a
+saved crate layer releases the values it holds (they are read back from the
+file), so memory stays flat.  The writer therefore splits the run in two:
 
-* ``.usdc``: the layer lives in a private working file
-  (``<path>.tmp-<pid>-<n>.work.usdc``) that Sdf saves incrementally (cheap: it
-  only appends the new frame and rewrites the small structural sections).
-  After each save the writer brings one of two private mirror files
-  (``...a``, ``...b``) up to date with the working file, copying only the
-  bytes the save may have touched (the header and everything from the old
-  start of the structural sections on, read from the crate table of contents),
-  then publishes that mirror with ``os.link`` + ``os.replace``.  The other
-  mirror is the previously published inode, still linked under its private
-  name, and is the one updated next time, so the inode ``path`` names is never
-  written while ``path`` names it.  Per-frame cost is O(frame) instead of
-  O(file).  If hard links are not available, or the working file was
-  rewritten wholesale, the writer falls back to a full copy + ``os.replace``.
-  :meth:`UsdWriter.close` saves once more, renames the working file to
-  ``path`` and removes the mirrors.
+* ``.usdc``: the *archive* layer holds the whole animation (it becomes
+  ``path`` at :meth:`UsdWriter.close`) and is saved only when a *chunk* of
+  recent frames is full; the chunk, a small layer of the fluid's (and moving
+  obstacles') time samples since the last archive save, is saved every frame.
+  While the run goes on, ``path`` is a small *main* layer that sublayers the
+  archive (prims and static geometry) and reads every time-sampled value
+  through USD value clips (``clips`` metadata on ``/World``): the archive up
+  to the chunk's first frame, the chunk from there on, with a ``times``
+  mapping that ends at the last published frame (so a chunk saved just ahead
+  of the main layer shows no extra frame).  Each of the three layers is saved
+  incrementally to a private working file and published by
+  :class:`_CratePublisher`: it brings one of two mirror files up to date,
+  copying only the bytes the save may have touched (the header and everything
+  from the old start of the structural sections on, read from the crate table
+  of contents), and publishes it with ``os.link`` + ``os.replace``; the other
+  mirror is the previously published inode, so no inode is written while a
+  published name points at it.  A chunk is full when it holds
+  ``max(16, 10 x garbage per archive save / bytes per frame)`` frames, which
+  keeps the archive's garbage under about 10 % of its data (the chunk grows
+  with the run, slowly for frames of many particles) and the total write cost
+  near-linear.  The
+  private files live in ``<path>.clips/``; :meth:`UsdWriter.close` saves the
+  archive a last time, renames it onto ``path`` (a plain single layer with
+  ordinary time samples, as any USD reader expects) and removes the folder.
+  Value clips, not periodic ``SdfLayer.Export`` compaction, because a
+  compaction rewrites the whole file and would be needed every few hundred
+  frames (quadratic), and the layer would still hold every frame's lists in
+  memory.
 * ``.usda``: the layer is in memory and is exported each frame to
   ``<path>.tmp-<pid>-<n>.usda`` and renamed onto ``path``.  Text is
   inherently O(file) per save (the whole layer is re-serialised).
 
-A SIGKILL leaves the private ``<path>.tmp-*`` files behind; ``path`` itself is
-always complete.  Durability against power loss (fsync) is not attempted.
+A SIGKILL leaves ``path`` complete: for ``.usdc`` it is the main layer and
+reads its frames from ``<path>.clips/`` (USD resolves value clips in every
+``Usd.Stage`` reader: usdview, Houdini, Omniverse; keep the folder beside the
+file, or make a standalone copy with ``usdcat --flatten``).  Durability
+against power loss (fsync) is not attempted.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import pathlib
 import shutil
@@ -68,6 +93,9 @@ _CRATE_IDENT = b"PXR-USDC"
 _CRATE_BOOTSTRAP_SIZE = 88  # sizeof(Usd_CrateFile::_BootStrap)
 _COPY_CHUNK = 8 << 20
 _SLOW_TEXT_SAVE_S = 1.0
+_MIN_CHUNK_FRAMES = 16
+_SAMPLE_LIST_BYTES = 16  # per frame and time-sampled attribute in a crate save: time + value offset
+_ARCHIVE_GARBAGE_SHARE = 0.1  # chunk length keeps the archive's save garbage near this share of its data
 _seq = itertools.count()
 
 
@@ -193,6 +221,70 @@ def _box_face_quads(lo, hi, faces, inside):
     return quads
 
 
+class _CratePublisher:
+    """One crate layer saved incrementally to its private working file `work` and published under
+    `published` through two mirrors (module docstring); `base` names the private mirror files."""
+
+    def __init__(self, layer, work, published, base):
+        self.layer, self.work, self.published = layer, pathlib.Path(work), pathlib.Path(published)
+        self.link_tmp = pathlib.Path(base + ".link")
+        self.mirrors = [pathlib.Path(base + ".a"), pathlib.Path(base + ".b")]
+        self.dirty_from = [0, 0]  # per mirror: lowest working-file offset not yet copied
+        self.next_mirror = 0
+        self.use_links = True
+        self.work_ino = os.stat(self.work).st_ino
+        self.sections_start = _crate_min_section_start(self.work)
+
+    def publish(self):
+        """Save the layer and make `published` a complete copy of the working file."""
+        if not self.layer.Save():
+            raise OSError(f"cannot save USD working file {self.work}")
+        # which bytes of the working file may this save have changed?
+        ino = os.stat(self.work).st_ino
+        if ino != self.work_ino or self.sections_start is None:
+            touched = 0  # rewritten wholesale (or unknown layout): copy everything
+        else:
+            touched = self.sections_start
+        self.work_ino = ino
+        self.sections_start = _crate_min_section_start(self.work)
+        self.dirty_from = [min(d, touched) for d in self.dirty_from]
+        if self.use_links:
+            try:
+                self._publish_mirror()
+                return
+            except OSError:
+                # e.g. no hard links on this file system: fall back to full copies
+                self.use_links = False
+                for m in self.mirrors:
+                    _silent_unlink(m)
+                _silent_unlink(self.link_tmp)
+        tmp = str(self.link_tmp)
+        shutil.copyfile(self.work, tmp)
+        os.replace(tmp, self.published)
+
+    def _publish_mirror(self):
+        i = self.next_mirror
+        mirror = self.mirrors[i]
+        size = os.path.getsize(self.work)
+        fd = os.open(mirror, os.O_RDWR | os.O_CREAT, 0o666)
+        with open(self.work, "rb") as src, os.fdopen(fd, "r+b") as dst:
+            start = min(self.dirty_from[i], size)
+            _copy_range(src, dst, 0, min(_CRATE_BOOTSTRAP_SIZE, start))
+            _copy_range(src, dst, start, size)
+            dst.truncate(size)
+        self.dirty_from[i] = size
+        _silent_unlink(self.link_tmp)
+        os.link(mirror, self.link_tmp)
+        os.replace(self.link_tmp, self.published)
+        self.next_mirror = 1 - i
+
+    def release(self, *, keep_published=False):
+        """Drop the layer and remove the private files (and `published` unless keep_published)."""
+        self.layer = None
+        for p in [*self.mirrors, self.link_tmp, self.work] + ([] if keep_published else [self.published]):
+            _silent_unlink(p)
+
+
 # --------------------------------------------------------------------------- writer
 
 
@@ -258,21 +350,36 @@ class UsdWriter:
             self._export_tmp = self.path.with_name(base + ".usda")
             self._layer = Sdf.Layer.CreateAnonymous("warpsph.usda")
         else:
-            self._work = self.path.with_name(base + ".work.usdc")
-            _silent_unlink(self._work)
-            self._layer = Sdf.Layer.CreateNew(str(self._work))
-            if self._layer is None:
-                raise OSError(f"cannot create USD working file {self._work}")
-            self._mirrors = [self.path.with_name(base + ".a"), self.path.with_name(base + ".b")]
-            self._dirty_from = [0, 0]  # per mirror: lowest working-file offset not yet copied
-            self._next_mirror = 0
-            self._use_links = True
-            self._work_ino = os.stat(self._work).st_ino
-            self._sections_start = _crate_min_section_start(self._work)
+            # private files of this output (module docstring); a stale folder of an earlier run of the same
+            # output name belongs to the file being replaced
+            self._clips_dir = self.path.with_name(self.path.name + ".clips")
+            shutil.rmtree(self._clips_dir, ignore_errors=True)
+            self._clips_dir.mkdir()
+            self._archive = self._new_crate("archive")
+            self._layer = self._archive.layer
+            self._work = self._archive.work
+            self._main = self._new_crate("main", published=self.path)
+            self._chunk = None  # _CratePublisher of the current chunk (None between a roll and the next frame)
+            self._old_chunk = None  # the chunk the published main layer still names
+            self._chunk_count = 0
+            self._chunk_start = 0  # first frame of the current chunk
+            self._chunk_frames = 0
+            self._chunk_specs = {}  # attribute path -> its spec in the chunk layer
+            self._frame_bytes = 0  # array bytes authored so far (mean frame size for the chunk length)
+            self._static_dirty = True  # static prims changed since the archive was last published
 
         self._stage = Usd.Stage.Open(self._layer)
         self._build_stage()
         self._save()
+
+    def _new_crate(self, name, published=None):
+        """A crate layer in <path>.clips/ with its publisher (published as <name>.usdc there by default)."""
+        work = self._clips_dir / f"{name}.work.usdc"
+        _silent_unlink(work)
+        layer = Sdf.Layer.CreateNew(str(work))
+        if layer is None:
+            raise OSError(f"cannot create USD working file {work}")
+        return _CratePublisher(layer, work, published or self._clips_dir / f"{name}.usdc", str(self._clips_dir / name))
 
     # ------------------------------------------------------------------ setup
 
@@ -331,6 +438,7 @@ class UsdWriter:
     def add_box_wall(self, name: str, lo, hi, *, inside: bool, faces=None, velocity=(0, 0, 0)) -> None:
         """A wall box [lo, hi] as a UsdGeom.Mesh /World/Walls/<name>, normals pointing into the fluid."""
         self._check_open()
+        self._static_dirty = True
         prim_path = self._free_child_path("/World/Walls", name)
         lo, hi = list(_vec3(lo, "lo")), list(_vec3(hi, "hi"))
         if faces is None:
@@ -373,6 +481,7 @@ class UsdWriter:
 
         vertices (n, 3) [m] in world coordinates, faces (m, 3) vertex indices."""
         self._check_open()
+        self._static_dirty = True
         prim_path = self._free_child_path("/World/Obstacles", name)
         self._obstacle_paths = getattr(self, "_obstacle_paths", {})
         self._obstacle_paths[name] = prim_path
@@ -399,11 +508,13 @@ class UsdWriter:
         xf = UsdGeom.Xformable(prim)
         ops = xf.GetOrderedXformOps()
         op = ops[0] if ops else xf.AddTransformOp()
-        op.Set(Gf.Matrix4d(np.asarray(matrix, dtype=np.float64).T.tolist()), Usd.TimeCode(int(frame)))
+        self._static_dirty |= not ops
+        self._set(op.GetAttr(), Gf.Matrix4d(np.asarray(matrix, dtype=np.float64).T.tolist()), int(frame))
 
     def add_boundary_points(self, name: str, positions: np.ndarray, widths: float) -> None:
         """Static Points prim /World/Boundary/<name> (debug; purpose "guide")."""
         self._check_open()
+        self._static_dirty = True
         prim_path = self._free_child_path("/World/Boundary", name)
         pts_np = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
         UsdGeom.Scope.Define(self._stage, "/World/Boundary")
@@ -447,24 +558,27 @@ class UsdWriter:
                 raise ValueError(f"primvar {name!r} changed from {known[1]} to {ncomp} components")
             pv_values[name] = (_as_float_array(a, n, name) if ncomp == 1 else _as_vec3f_array(a, n, name), ncomp)
 
-        t = Usd.TimeCode(frame)
         f = self._fluid
-        f.GetPointsAttr().Set(pts, t)
-        f.GetVelocitiesAttr().Set(vel, t)
-        f.GetIdsAttr().Set(idv, t)
-        f.GetWidthsAttr().Set(widths, t)
-        f.GetExtentAttr().Set(extent, t)
+        self._set(f.GetPointsAttr(), pts, frame)
+        self._set(f.GetVelocitiesAttr(), vel, frame)
+        self._set(f.GetIdsAttr(), idv, frame)
+        self._set(f.GetWidthsAttr(), widths, frame)
+        self._set(f.GetExtentAttr(), extent, frame)
         for name, (value, ncomp) in pv_values.items():
             if name not in self._primvars:
                 type_name = Sdf.ValueTypeNames.FloatArray if ncomp == 1 else Sdf.ValueTypeNames.Vector3fArray
                 pv = self._primvars_api.CreatePrimvar(name, type_name, UsdGeom.Tokens.vertex)
                 self._primvars[name] = (pv, ncomp)
+                self._static_dirty = True
                 for earlier in self._times:  # appears late: earlier frames must not hold this array
-                    pv.GetAttr().Set(Sdf.ValueBlock(), Usd.TimeCode(earlier))
-            self._primvars[name][0].Set(value, t)
+                    self._set(pv.GetAttr(), Sdf.ValueBlock(), earlier)
+            self._set(self._primvars[name][0].GetAttr(), value, frame)
         for name, (pv, _) in self._primvars.items():
             if name not in pv_values:  # absent this frame: block, so no stale array of the wrong length is held
-                pv.GetAttr().Set(Sdf.ValueBlock(), t)
+                self._set(pv.GetAttr(), Sdf.ValueBlock(), frame)
+        if not self.ascii:
+            self._frame_bytes += sum(4 * len(v) * (3 if n == 3 else 1) for v, n in pv_values.values()) + 36 * n
+            self._chunk_frames += frame not in self._time_set
 
         if frame not in self._time_set:
             self._time_set.add(frame)
@@ -473,6 +587,24 @@ class UsdWriter:
         self._end = max(self._end, frame)
         self._stage.SetEndTimeCode(self._end)
         self._save()
+
+    def _set(self, attr, value, frame):
+        """Author a time sample on the archive stage and, for .usdc, in the current chunk layer."""
+        attr.Set(value, Usd.TimeCode(frame))
+        if self.ascii:
+            return
+        if self._chunk is None:  # first sample after a roll: start the next chunk here
+            self._chunk = self._new_crate(f"chunk-{self._chunk_count}")
+            self._chunk_count += 1
+            self._chunk_start = frame
+            self._chunk_frames = 0
+            self._chunk_specs = {}
+        path = attr.GetPath()
+        spec = self._chunk_specs.get(path)
+        if spec is None:
+            prim = Sdf.CreatePrimInLayer(self._chunk.layer, path.GetPrimPath())
+            spec = self._chunk_specs[path] = Sdf.AttributeSpec(prim, attr.GetName(), attr.GetTypeName())
+        self._chunk.layer.SetTimeSample(spec.path, float(frame), value)
 
     # ------------------------------------------------------------------ saving
 
@@ -501,47 +633,48 @@ class UsdWriter:
         os.replace(tmp, self.path)
 
     def _publish_crate(self):
-        if not self._layer.Save():
-            raise OSError(f"cannot save USD working file {self._work}")
-        # which bytes of the working file may this save have changed?
-        ino = os.stat(self._work).st_ino
-        if ino != self._work_ino or self._sections_start is None:
-            touched = 0  # rewritten wholesale (or unknown layout): copy everything
-        else:
-            touched = self._sections_start
-        self._work_ino = ino
-        self._sections_start = _crate_min_section_start(self._work)
-        self._dirty_from = [min(d, touched) for d in self._dirty_from]
+        """Publish this frame: chunk (or archive, when static prims changed), then the main layer; roll
+        the chunk into the archive when it is full."""
+        if self._static_dirty or self._chunk is None:
+            self._archive.publish()
+            self._static_dirty = False
+        if self._chunk is not None:
+            self._chunk.publish()
+        self._publish_main()
+        if self._old_chunk is not None and self._chunk is not None:
+            self._old_chunk.release()  # the main layer no longer names it
+            self._old_chunk = None
+        if self._chunk is not None and self._chunk_frames >= self._chunk_target():
+            self._archive.publish()  # the archive now holds every frame; the main layer still reads the chunk
+            self._old_chunk, self._chunk = self._chunk, None
 
-        if self._use_links:
-            try:
-                self._publish_mirror()
-                return
-            except OSError:
-                # e.g. no hard links on this file system: fall back to full copies
-                self._use_links = False
-                for m in self._mirrors:
-                    _silent_unlink(m)
-                _silent_unlink(self._link_tmp)
-        tmp = str(self._link_tmp)
-        shutil.copyfile(self._work, tmp)
-        os.replace(tmp, self.path)
+    def _chunk_target(self) -> int:
+        """Frames per chunk: an archive save rewrites 16 bytes per archived frame and sampled attribute."""
+        frames = max(len(self._times), 1)
+        per_frame = max(self._frame_bytes / frames, 1.0)
+        garbage_per_save = _SAMPLE_LIST_BYTES * len(self._chunk_specs) * frames
+        return max(_MIN_CHUNK_FRAMES, math.ceil(garbage_per_save / (_ARCHIVE_GARBAGE_SHARE * per_frame)))
 
-    def _publish_mirror(self):
-        i = self._next_mirror
-        mirror = self._mirrors[i]
-        size = os.path.getsize(self._work)
-        fd = os.open(mirror, os.O_RDWR | os.O_CREAT, 0o666)
-        with open(self._work, "rb") as src, os.fdopen(fd, "r+b") as dst:
-            start = min(self._dirty_from[i], size)
-            _copy_range(src, dst, 0, min(_CRATE_BOOTSTRAP_SIZE, start))
-            _copy_range(src, dst, start, size)
-            dst.truncate(size)
-        self._dirty_from[i] = size
-        _silent_unlink(self._link_tmp)
-        os.link(mirror, self._link_tmp)
-        os.replace(self._link_tmp, self.path)
-        self._next_mirror = 1 - i
+    def _publish_main(self):
+        """The main layer at `path`: the archive's layer metadata, the archive as sublayer and the value clips."""
+        main, src = self._main.layer, self._layer.pseudoRoot
+        for key in src.ListInfoKeys():
+            if key != "subLayers":
+                main.pseudoRoot.SetInfo(key, src.GetInfo(key))
+        rel = f"./{self._clips_dir.name}/"
+        archive = rel + self._archive.published.name
+        if list(main.subLayerPaths) != [archive]:
+            main.subLayerPaths = [archive]
+        chunk = self._chunk or self._old_chunk
+        if chunk is not None and self._times:
+            first, last = float(min(self._times)), float(self._end)
+            clips = {"assetPaths": Sdf.AssetPathArray([Sdf.AssetPath(archive), Sdf.AssetPath(rel + chunk.published.name)]),
+                     "active": Vt.Vec2dArray([Gf.Vec2d(first, 0), Gf.Vec2d(float(self._chunk_start), 1)]),
+                     "times": Vt.Vec2dArray([Gf.Vec2d(first, first), Gf.Vec2d(last, last)]),
+                     "primPath": "/World"}
+            world = main.GetPrimAtPath("/World") or Sdf.CreatePrimInLayer(main, "/World")
+            world.SetInfo("clips", {"default": clips})
+        self._main.publish()
 
     def close(self) -> None:
         """Final save; idempotent."""
@@ -554,6 +687,7 @@ class UsdWriter:
                 if not self._layer.Save():
                     raise OSError(f"cannot save USD working file {self._work}")
                 os.replace(self._work, self.path)
+                self._finalized = True
         finally:
             self._closed = True
             self._release()
@@ -564,9 +698,14 @@ class UsdWriter:
         self._stage = None
         self._layer = None
         if not self.ascii:
-            for m in self._mirrors:
-                _silent_unlink(m)
-            _silent_unlink(self._work)
+            for pub in (self._archive, self._main, self._chunk, self._old_chunk):
+                if pub is not None:
+                    pub.layer = None
+            self._chunk = self._old_chunk = None
+            self._chunk_specs = {}
+            if getattr(self, "_finalized", False):
+                shutil.rmtree(self._clips_dir, ignore_errors=True)
+            # else the published main layer at `path` still reads its frames from the folder: keep it
         _silent_unlink(self._link_tmp)
 
     def __enter__(self):
@@ -578,9 +717,7 @@ class UsdWriter:
     def __del__(self):
         try:
             if not getattr(self, "_closed", True):
-                # the published file already holds every saved frame; just drop the private files
-                self._closed = True
-                self._release()
+                self.close()  # a last archive save makes `path` standalone (on failure it still reads the clips)
         except Exception:
             pass
 
