@@ -235,15 +235,23 @@ def test_bad_input_is_rejected(tmp_path):
 
 
 def test_published_file_equals_working_file_every_frame(tmp_path, monkeypatch):
-    """The delta-copied mirror that is published is byte-identical to Sdf's working file."""
+    """Every delta-copied mirror that is published (static layer, current chunk) is byte-identical
+    to Sdf's working file, also across chunk boundaries."""
     monkeypatch.setattr(usd_mod, "_COPY_CHUNK", 1000)  # exercise chunked copies
+    monkeypatch.setattr(usd_mod, "_CHUNK_FRAMES", (3, 3))  # chunks of 3 frames
     path = tmp_path / "delta.usdc"
     w = UsdWriter(path, fps=30, dimension=3, particle_radius=RADIUS)
     w.add_box_wall("Box", (0, 0, 0), (1, 1, 1), inside=True)
-    for i, fr in enumerate(synthetic_frames(sizes=[300, 10, 2000, 0, 500, 501, 3])):
+    frames = synthetic_frames(sizes=[300, 10, 2000, 0, 500, 501, 3])
+    for i, fr in enumerate(frames):
         w.write_frame(i, **fr)
-        assert filecmp.cmp(path, w._work, shallow=False), i
-        assert read_frames(path)["frames"] == i + 1
+        live = [p for p in (w._static, w._chunk) if p is not None]
+        assert len(live) == (1 if (i + 1) % 3 == 0 else 2), i
+        for pub in live:
+            assert filecmp.cmp(pub.published, pub.work, shallow=False), (i, pub.published)
+        got = read_frames(path)
+        assert got["frames"] == i + 1
+        np.testing.assert_allclose(got["positions"][i], frames[i]["positions"].astype(np.float32).reshape(-1, 3))
     w.close()
     assert read_frames(path)["frames"] == 7
 
@@ -334,3 +342,46 @@ def test_names_are_sanitised_and_unique(tmp_path):
     assert stage.GetPrimAtPath("/World/Boundary/_st").IsA(UsdGeom.Points)
     d = read_frames(path)
     assert d["fluid_path"] == "/World/my_fluid" and d["frames"] == 1
+
+
+def _bytes_on_disk(path):
+    """Bytes of `path` and of the private files beside it (<path>.clips/), each inode once."""
+    seen, total = set(), 0
+    clips = Path(str(path) + ".clips")
+    for p in [Path(path), *(sorted(clips.iterdir()) if clips.exists() else [])]:
+        st = os.stat(p)
+        if st.st_ino not in seen:
+            seen.add(st.st_ino)
+            total += st.st_size
+    return total
+
+
+def test_long_output_is_linear_and_compact(tmp_path):
+    """2,400 frames of 60 particles: the bytes on disk grow linearly with the frames during the run
+    (equal increments per 800 frames), the published file reads every frame at any time, and the
+    closed file is within 1.2 x its compacted copy (SdfLayer.Export)."""
+    path = tmp_path / "long.usdc"
+    rng = np.random.default_rng(3)
+    n = 60
+    ids = np.arange(n)
+    w = UsdWriter(path, fps=60, dimension=3, particle_radius=RADIUS)
+    w.add_box_wall("Box", (0, 0, 0), (1, 1, 1), inside=True)
+    sizes = []
+    for f in range(2400):
+        w.write_frame(f, positions=rng.random((n, 3)), velocities=rng.random((n, 3)), ids=ids,
+                      primvars={"density": rng.random(n), "vorticity": rng.random((n, 3))})
+        if (f + 1) % 800 == 0:
+            sizes.append(_bytes_on_disk(path))
+    last = read_frames(path)
+    assert last["frames"] == 2400 and last["end"] == 2399
+    w.close()
+    steps = np.diff([0] + sizes)
+    assert steps.max() < 1.25 * steps.min(), f"bytes per 800 frames {steps} are not constant"
+    size = path.stat().st_size
+    Sdf.Layer.FindOrOpen(str(path)).Export(str(tmp_path / "compact.usdc"))
+    compact = (tmp_path / "compact.usdc").stat().st_size
+    assert size < 1.2 * compact, f"{size} bytes, compacted {compact}"
+    assert sizes[-1] < 1.3 * compact, f"{sizes[-1]} bytes on disk during the run, compacted {compact}"
+    assert sorted(os.listdir(tmp_path)) == ["compact.usdc", "long.usdc"]
+    got = read_frames(path)
+    assert got["frames"] == 2400 and got["times"] == list(range(2400))

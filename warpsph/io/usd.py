@@ -22,48 +22,49 @@ they rewrite the whole layer every time.
 
 Saving one growing crate layer every frame is also not linear: each save
 rewrites every time-sampled attribute's list of sample times and value
-offsets (about 16 bytes per frame per attribute) and leaves the previous
-lists behind as garbage, and the open layer keeps the lists' history in
-memory.  4,000 frames of 1,000 particles made a 796 MB file whose compacted
-copy was 184 MB.  Saving the same layer only every K frames costs about
-``16 x attributes x frames / K`` bytes of garbage per frame instead, and a
+offsets (16 bytes per frame and attribute) and leaves the previous lists
+behind as garbage (4,000 frames of 1,000 particles made a 796 MB file whose
+compacted copy was 184 MB), and the open layer's memory grows with them.  A
 saved crate layer releases the values it holds (they are read back from the
-file), so memory stays flat.  The writer therefore splits the run in two:
+file), and a layer saved only every K frames leaves K times less garbage.
+So:
 
-* ``.usdc``: the *archive* layer holds the whole animation (it becomes
-  ``path`` at :meth:`UsdWriter.close`) and is saved only when a *chunk* of
-  recent frames is full; the chunk, a small layer of the fluid's (and moving
-  obstacles') time samples since the last archive save, is saved every frame.
-  While the run goes on, ``path`` is a small *main* layer that sublayers the
-  archive (prims and static geometry) and reads every time-sampled value
-  through USD value clips (``clips`` metadata on ``/World``): the archive up
-  to the chunk's first frame, the chunk from there on, with a ``times``
-  mapping that ends at the last published frame (so a chunk saved just ahead
-  of the main layer shows no extra frame).  Each of the three layers is saved
-  incrementally to a private working file and published by
-  :class:`_CratePublisher`: it brings one of two mirror files up to date,
-  copying only the bytes the save may have touched (the header and everything
-  from the old start of the structural sections on, read from the crate table
-  of contents), and publishes it with ``os.link`` + ``os.replace``; the other
-  mirror is the previously published inode, so no inode is written while a
-  published name points at it.  A chunk is full when it holds
-  ``max(16, 10 x garbage per archive save / bytes per frame)`` frames, which
-  keeps the archive's garbage under about 10 % of its data (the chunk grows
-  with the run, slowly for frames of many particles) and the total write cost
-  near-linear.  The
-  private files live in ``<path>.clips/``; :meth:`UsdWriter.close` saves the
-  archive a last time, renames it onto ``path`` (a plain single layer with
-  ordinary time samples, as any USD reader expects) and removes the folder.
-  Value clips, not periodic ``SdfLayer.Export`` compaction, because a
-  compaction rewrites the whole file and would be needed every few hundred
-  frames (quadratic), and the layer would still hold every frame's lists in
-  memory.
+* ``.usdc``: during the run the frames go into *chunks*, small crate layers
+  of the time samples of K consecutive frames (fluid and moving obstacles).
+  The current chunk is saved every frame; a full one is compacted once
+  (``SdfLayer.Export``, temp file + rename) and never written again.  ``path``
+  is then a small *main* layer: it sublayers a *static* layer (prims, walls,
+  obstacle meshes, no time samples) and reads every time-sampled value from
+  the chunks through USD value clips (``clips`` metadata on ``/World``), with
+  a ``times`` mapping that ends at the last published frame, so a chunk
+  saved just ahead of the main layer shows no extra frame.  The static and
+  current-chunk layers are saved incrementally to private working files and
+  published by :class:`_CratePublisher` (the main layer, a few hundred bytes
+  per chunk, is exported whole, temp file + rename): it brings one of two mirror
+  files up to date, copying only the bytes the save may have touched (the
+  header and everything from the old start of the structural sections on,
+  read from the crate table of contents), and publishes it with ``os.link`` +
+  ``os.replace``; the other mirror is the previously published inode, so no
+  inode is written while a published name points at it.  K = bytes per frame
+  / (16 bytes x attributes), so a chunk save's list overhead stays below one
+  frame's data, at most 64 MB / bytes per frame, at least sqrt(frames) (the
+  main layer lists every chunk), within [32, 2000].  :meth:`UsdWriter.close` merges the chunks
+  into one crate layer, saved every ``10 x 16 bytes x attributes x frames /
+  bytes per frame`` frames (so its garbage stays near 10 % and its memory
+  flat), renames it onto ``path`` (a plain layer with ordinary time samples,
+  as every USD reader expects) and removes the folder ``<path>.clips/`` that
+  held the private files.  Disk use and memory are linear in the frames,
+  the total write cost about twice the data (chunks, then the merge).
+  Clips rather than periodic ``SdfLayer.Export`` compaction of one layer:
+  the lists' garbage per frame grows with the frame count, so a compaction
+  (a rewrite of the whole file) would be needed every few hundred frames,
+  quadratic in total, and the layer would still grow in memory.
 * ``.usda``: the layer is in memory and is exported each frame to
   ``<path>.tmp-<pid>-<n>.usda`` and renamed onto ``path``.  Text is
   inherently O(file) per save (the whole layer is re-serialised).
 
 A SIGKILL leaves ``path`` complete: for ``.usdc`` it is the main layer and
-reads its frames from ``<path>.clips/`` (USD resolves value clips in every
+reads its frames from the chunks in ``<path>.clips/`` (USD resolves value clips in every
 ``Usd.Stage`` reader: usdview, Houdini, Omniverse; keep the folder beside the
 file, or make a standalone copy with ``usdcat --flatten``).  Durability
 against power loss (fsync) is not attempted.
@@ -93,9 +94,10 @@ _CRATE_IDENT = b"PXR-USDC"
 _CRATE_BOOTSTRAP_SIZE = 88  # sizeof(Usd_CrateFile::_BootStrap)
 _COPY_CHUNK = 8 << 20
 _SLOW_TEXT_SAVE_S = 1.0
-_MIN_CHUNK_FRAMES = 16
+_CHUNK_FRAMES = (32, 2000)  # bounds of the frames per chunk
+_CHUNK_BYTES = 64 << 20  # and of its data: the current chunk is on disk three times (working file, two mirrors)
 _SAMPLE_LIST_BYTES = 16  # per frame and time-sampled attribute in a crate save: time + value offset
-_ARCHIVE_GARBAGE_SHARE = 0.1  # chunk length keeps the archive's save garbage near this share of its data
+_MERGE_GARBAGE_SHARE = 0.1  # the merge at close saves often enough to keep its garbage near this share
 _seq = itertools.count()
 
 
@@ -285,6 +287,19 @@ class _CratePublisher:
             _silent_unlink(p)
 
 
+def _copy_samples(src, dst, path):
+    """Copy the time samples of attribute `path` from layer src to dst (spec created as in src); their times."""
+    times = src.ListTimeSamplesForPath(path)
+    if not times:
+        return ()
+    if not dst.GetAttributeAtPath(path):
+        prim = Sdf.CreatePrimInLayer(dst, path.GetPrimPath())
+        Sdf.AttributeSpec(prim, path.name, src.GetAttributeAtPath(path).typeName)
+    for t in times:
+        dst.SetTimeSample(path, t, src.QueryTimeSample(path, t))
+    return times
+
+
 # --------------------------------------------------------------------------- writer
 
 
@@ -355,18 +370,16 @@ class UsdWriter:
             self._clips_dir = self.path.with_name(self.path.name + ".clips")
             shutil.rmtree(self._clips_dir, ignore_errors=True)
             self._clips_dir.mkdir()
-            self._archive = self._new_crate("archive")
-            self._layer = self._archive.layer
-            self._work = self._archive.work
-            self._main = self._new_crate("main", published=self.path)
+            self._static = self._new_crate("static")
+            self._layer = self._static.layer
+            self._work = self._static.work
+            self._main = Sdf.Layer.CreateAnonymous("warpsph-main.usdc")
             self._chunk = None  # _CratePublisher of the current chunk (None between a roll and the next frame)
-            self._old_chunk = None  # the chunk the published main layer still names
-            self._chunk_count = 0
-            self._chunk_start = 0  # first frame of the current chunk
+            self._chunks = []  # (first frame, published name) of every chunk, the current one last
             self._chunk_frames = 0
             self._chunk_specs = {}  # attribute path -> its spec in the chunk layer
             self._frame_bytes = 0  # array bytes authored so far (mean frame size for the chunk length)
-            self._static_dirty = True  # static prims changed since the archive was last published
+            self._static_dirty = True  # static prims changed since the static layer was last published
 
         self._stage = Usd.Stage.Open(self._layer)
         self._build_stage()
@@ -589,14 +602,13 @@ class UsdWriter:
         self._save()
 
     def _set(self, attr, value, frame):
-        """Author a time sample on the archive stage and, for .usdc, in the current chunk layer."""
-        attr.Set(value, Usd.TimeCode(frame))
+        """Author a time sample: on the stage for .usda, in the current chunk layer for .usdc."""
         if self.ascii:
+            attr.Set(value, Usd.TimeCode(frame))
             return
         if self._chunk is None:  # first sample after a roll: start the next chunk here
-            self._chunk = self._new_crate(f"chunk-{self._chunk_count}")
-            self._chunk_count += 1
-            self._chunk_start = frame
+            self._chunk = self._new_crate(f"chunk-{len(self._chunks):05d}")
+            self._chunks.append((frame, self._chunk.published.name))
             self._chunk_frames = 0
             self._chunk_specs = {}
         path = attr.GetPath()
@@ -633,48 +645,85 @@ class UsdWriter:
         os.replace(tmp, self.path)
 
     def _publish_crate(self):
-        """Publish this frame: chunk (or archive, when static prims changed), then the main layer; roll
-        the chunk into the archive when it is full."""
-        if self._static_dirty or self._chunk is None:
-            self._archive.publish()
+        """Publish this frame: the static layer when prims changed, the chunk, then the main layer;
+        compact the chunk and start the next one when it is full."""
+        if self._static_dirty:
+            self._static.publish()
             self._static_dirty = False
         if self._chunk is not None:
             self._chunk.publish()
         self._publish_main()
-        if self._old_chunk is not None and self._chunk is not None:
-            self._old_chunk.release()  # the main layer no longer names it
-            self._old_chunk = None
         if self._chunk is not None and self._chunk_frames >= self._chunk_target():
-            self._archive.publish()  # the archive now holds every frame; the main layer still reads the chunk
-            self._old_chunk, self._chunk = self._chunk, None
+            if not self._chunk.layer.Export(str(self._chunk.published)):  # temp file + rename
+                raise OSError(f"cannot write USD file {self._chunk.published}")
+            self._chunk.release(keep_published=True)
+            self._chunk = None
+
+    def _attr_count(self) -> int:
+        return max(len(self._chunk_specs), 1)
+
+    def _mean_frame_bytes(self) -> float:
+        return max(self._frame_bytes / max(len(self._times), 1), 1.0)
 
     def _chunk_target(self) -> int:
-        """Frames per chunk: an archive save rewrites 16 bytes per archived frame and sampled attribute."""
-        frames = max(len(self._times), 1)
-        per_frame = max(self._frame_bytes / frames, 1.0)
-        garbage_per_save = _SAMPLE_LIST_BYTES * len(self._chunk_specs) * frames
-        return max(_MIN_CHUNK_FRAMES, math.ceil(garbage_per_save / (_ARCHIVE_GARBAGE_SHARE * per_frame)))
+        """Frames per chunk: a chunk save's sample lists stay below one frame's data, and at least
+        sqrt(frames) so the main layer's clip list (exported every frame) stays short."""
+        lo, hi = _CHUNK_FRAMES
+        b = self._mean_frame_bytes()
+        k = min(b / (_SAMPLE_LIST_BYTES * self._attr_count()), _CHUNK_BYTES / b)
+        return min(hi, max(lo, math.isqrt(len(self._times)), int(k)))
 
     def _publish_main(self):
-        """The main layer at `path`: the archive's layer metadata, the archive as sublayer and the value clips."""
-        main, src = self._main.layer, self._layer.pseudoRoot
+        """The main layer at `path`: the static layer's metadata, the static layer as sublayer, the chunks as clips."""
+        main, src = self._main, self._layer.pseudoRoot
         for key in src.ListInfoKeys():
             if key != "subLayers":
                 main.pseudoRoot.SetInfo(key, src.GetInfo(key))
         rel = f"./{self._clips_dir.name}/"
-        archive = rel + self._archive.published.name
-        if list(main.subLayerPaths) != [archive]:
-            main.subLayerPaths = [archive]
-        chunk = self._chunk or self._old_chunk
-        if chunk is not None and self._times:
+        static = rel + self._static.published.name
+        if list(main.subLayerPaths) != [static]:
+            main.subLayerPaths = [static]
+        if self._chunks and self._times:
             first, last = float(min(self._times)), float(self._end)
-            clips = {"assetPaths": Sdf.AssetPathArray([Sdf.AssetPath(archive), Sdf.AssetPath(rel + chunk.published.name)]),
-                     "active": Vt.Vec2dArray([Gf.Vec2d(first, 0), Gf.Vec2d(float(self._chunk_start), 1)]),
+            clips = {"assetPaths": Sdf.AssetPathArray([Sdf.AssetPath(rel + name) for _, name in self._chunks]),
+                     "active": Vt.Vec2dArray([Gf.Vec2d(float(start), k) for k, (start, _) in enumerate(self._chunks)]),
                      "times": Vt.Vec2dArray([Gf.Vec2d(first, first), Gf.Vec2d(last, last)]),
                      "primPath": "/World"}
             world = main.GetPrimAtPath("/World") or Sdf.CreatePrimInLayer(main, "/World")
             world.SetInfo("clips", {"default": clips})
-        self._main.publish()
+        # small (no samples): exported whole (temp file + rename), so it leaves no garbage
+        if not main.Export(str(self.path)):
+            raise OSError(f"cannot write USD file {self.path}")
+
+    def _merge(self):
+        """One crate layer at `path` from the static layer and every chunk, saved in steps (flat memory)."""
+        if self._chunk is not None:
+            self._chunk.publish()
+        work = self._clips_dir / "merged.work.usdc"
+        _silent_unlink(work)
+        merged = Sdf.Layer.CreateNew(str(work))
+        if merged is None:
+            raise OSError(f"cannot create USD working file {work}")
+        merged.TransferContent(self._layer)
+        frames = pending = 0
+        per_frame, attrs = self._mean_frame_bytes(), self._attr_count()
+        for start, name in self._chunks:
+            chunk = Sdf.Layer.OpenAsAnonymous(str(self._clips_dir / name))
+            if chunk is None:
+                raise OSError(f"cannot read USD chunk {self._clips_dir / name}")
+            times = set()
+            chunk.Traverse(chunk.pseudoRoot.path, lambda p: p.IsPropertyPath() and times.update(
+                _copy_samples(chunk, merged, p)))
+            chunk = None
+            frames += len(times)
+            pending += len(times)
+            if pending * per_frame * _MERGE_GARBAGE_SHARE >= _SAMPLE_LIST_BYTES * attrs * frames:
+                if not merged.Save():
+                    raise OSError(f"cannot save USD working file {work}")
+                pending = 0
+        if not merged.Save():
+            raise OSError(f"cannot save USD working file {work}")
+        os.replace(work, self.path)
 
     def close(self) -> None:
         """Final save; idempotent."""
@@ -684,9 +733,7 @@ class UsdWriter:
             if self.ascii:
                 self._save()
             else:
-                if not self._layer.Save():
-                    raise OSError(f"cannot save USD working file {self._work}")
-                os.replace(self._work, self.path)
+                self._merge()
                 self._finalized = True
         finally:
             self._closed = True
@@ -698,10 +745,11 @@ class UsdWriter:
         self._stage = None
         self._layer = None
         if not self.ascii:
-            for pub in (self._archive, self._main, self._chunk, self._old_chunk):
+            for pub in (self._static, self._chunk):
                 if pub is not None:
                     pub.layer = None
-            self._chunk = self._old_chunk = None
+            self._main = None
+            self._chunk = None
             self._chunk_specs = {}
             if getattr(self, "_finalized", False):
                 shutil.rmtree(self._clips_dir, ignore_errors=True)
