@@ -44,3 +44,33 @@ def test_checkpoint_of_another_method_is_refused(tmp_path):
     (tmp_path / "bad.npz").write_text("not a checkpoint")
     with pytest.raises(WarpsphError, match="not a readable warpsph checkpoint"):
         b.load_checkpoint(tmp_path / "bad.npz")
+
+
+def obstacle_scene_3d():
+    """A coarse 3D dam break (about 200 particles) onto a sphere obstacle, micropolar spin, reordering."""
+    return warpsph.parse_scene({
+        "simulation": {"dimension": 3, "particle_radius": 0.05, "end_time": 0.3, "fps": 20, "reorder_interval": 4},
+        "fluid": {"viscosity": 0.01, "xsph": 0.02, "vorticity": "micropolar"},
+        "fluid_blocks": [{"min": [-0.5, 0.0, -0.25], "max": [-0.1, 0.5, 0.25]}],
+        "walls": [{"name": "Box", "min": [-0.6, 0.0, -0.3], "max": [0.6, 0.8, 0.3]}],
+        "obstacles": [{"name": "Ball", "primitive": "sphere", "radius": 0.12, "translate": [0.25, 0.12, 0.0]}],
+    })
+
+
+def test_resume_after_run_in_3d_is_bitwise(tmp_path, monkeypatch):
+    """3D, mesh obstacle, micropolar spin, one thread: run() to 0.15 s, checkpoint, run() on to 0.3 s;
+    a fresh Simulation that loads the checkpoint and runs to 0.3 s ends bit for bit equal (the
+    checkpoint keeps the live cell order, the reorder phase and the solvers' warm starts)."""
+    monkeypatch.setenv("WARPSPH_CPU_THREADS", "1")
+    a = warpsph.Simulation(obstacle_scene_3d())
+    a.run(end_time=0.15)
+    assert a.step_count % 4 != 0  # the checkpoint falls between two reorders
+    path = a.save_checkpoint(tmp_path / "c.npz")
+    a.run(end_time=0.3)
+    b = warpsph.Simulation(obstacle_scene_3d())
+    b.load_checkpoint(path)
+    b.run(end_time=0.3)
+    assert b.step_count == a.step_count and b.time == a.time
+    fa, fb = a.fluid_numpy(refresh=False), b.fluid_numpy(refresh=False)
+    for key in ("position", "velocity", "angular_velocity", "density", "pressure"):
+        np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)

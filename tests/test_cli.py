@@ -11,6 +11,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from warpsph.cli import main
@@ -248,3 +249,31 @@ def test_the_summary_says_how_many_steps_replayed_the_step_graph(tmp_path, capsy
         if mode == "on":
             replayed, steps = map(int, match.groups())
             assert replayed == steps - 1 > 0
+
+
+def test_checkpoint_and_resume_continue_the_frames_bit_for_bit(tmp_path, monkeypatch, capsys):
+    """--checkpoint-every 2 to 0.15 s writes x.checkpoint.npz (frame 3, the last); --resume it to 0.3 s
+    writes x.1.usdc with frames 3..6, and frame 6 equals frame 6 of one uninterrupted run to 0.3 s
+    bit for bit (one thread). A checkpoint of another scene is refused in one line, status 2."""
+    monkeypatch.setenv("WARPSPH_CPU_THREADS", "1")
+    monkeypatch.chdir(tmp_path)
+    path = write(tmp_path, "tiny.toml", GOOD)
+    assert cli(["run", str(path), "-o", "x.usdc", "--end-time", "0.15", "--checkpoint-every", "2", "-q"]) == 0
+    ckpt = tmp_path / "x.checkpoint.npz"
+    assert ckpt.exists() and read_frames("x.usdc")["times"] == [0, 1, 2, 3]
+    assert cli(["run", str(path), "-o", "x.usdc", "--end-time", "0.3", "--resume", str(ckpt), "-q"]) == 0
+    resumed = read_frames("x.1.usdc")
+    assert resumed["times"] == [3, 4, 5, 6]
+    assert cli(["run", str(path), "-o", "full.usdc", "--end-time", "0.3", "-q"]) == 0
+    full = read_frames("full.usdc")
+    assert full["times"] == list(range(7))
+    order = np.argsort(resumed["ids"][-1])
+    np.testing.assert_array_equal(resumed["positions"][-1][order], full["positions"][-1][np.argsort(full["ids"][-1])])
+    np.testing.assert_array_equal(resumed["positions"][0], read_frames("x.usdc")["positions"][-1])
+    capsys.readouterr()
+    other = write(tmp_path, "other.toml", edit(GOOD, "max = [0.2, 0.2]", "max = [0.3, 0.2]"))
+    assert cli(["run", str(other), "-o", "y.usdc", "--resume", str(ckpt), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert [line for line in err if NATIVE_WARNING not in line][-1].startswith("warpsph: error: ")
+    assert "x.checkpoint.npz" in err[-1] and "does not match" in err[-1]
+    assert cli(["run", str(path), "--checkpoint-every", "0", "-q"]) == 2

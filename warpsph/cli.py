@@ -32,6 +32,19 @@ def _positive_float(flag):
     return parse
 
 
+def _positive_int(flag):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag}: expected a whole number, got '{text}'") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{flag}: must be >= 1, got '{text}'")
+        return value
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="warpsph", description="SPH fluid simulator on NVIDIA Warp (CPU or CUDA), writing USD animations.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -46,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
     run.add_argument("--overwrite", action="store_true", help="replace an existing output file instead of choosing a new name")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    run.add_argument("--checkpoint-every", type=_positive_int("--checkpoint-every"), metavar="K",
+                     help="save <output>.checkpoint.npz after every K frames and at the end (replaced each time)")
+    run.add_argument("--resume", metavar="FILE", help="continue the run saved in checkpoint FILE (same scene): "
+                     "frames go to a new output, numbered on from the checkpoint's frame")
     info = sub.add_parser("info", help="print a scene's resolved parameters and particle counts")
     info.add_argument("scene", nargs="?", help="scene file (.toml)")
     info.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
@@ -133,6 +150,8 @@ def cmd_run(args) -> int:
     from .simulation import Simulation
 
     sim = Simulation(scene, device=args.device, graph=args.graph)
+    if args.resume:
+        sim.load_checkpoint(args.resume)
     end = scene.simulation.end_time
     bar = None
     progress = None
@@ -141,7 +160,8 @@ def cmd_run(args) -> int:
 
         bar = tqdm(total=end, unit="sim s", bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}{postfix}]",
                    file=sys.stderr, dynamic_ncols=True)
-        last = [0.0]
+        last = [sim.time]
+        bar.update(sim.time)
 
         def progress(s):
             if s.step_count % 5 == 0 or s.time >= end:
@@ -151,7 +171,7 @@ def cmd_run(args) -> int:
                 bar.set_postfix_str(f"{s.model.fluid_count} particles, {rate:.1f} steps/s", refresh=False)
 
     try:
-        summary = sim.run(output=output, progress=progress)
+        summary = sim.run(output=output, progress=progress, checkpoint_every=args.checkpoint_every)
     finally:
         if bar is not None:
             bar.close()
@@ -162,7 +182,8 @@ def cmd_run(args) -> int:
               f"mean solver iterations {summary.mean_pressure_iterations:.1f} (divergence {summary.mean_divergence_iterations:.1f}), "
               f"max density error {100 * summary.max_density_error:.2f} % on {sim.device}, {_graph_summary(sim.solver, summary.steps)}\n"
               f"warpsph: wrote {summary.frames} frames to {summary.output}"
-              + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else ""))
+              + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else "")
+              + (f"; checkpoint {summary.checkpoint_path}" if summary.checkpoints else ""))
     return 130 if summary.interrupted else 0
 
 

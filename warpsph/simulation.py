@@ -61,6 +61,8 @@ class RunSummary:
     output: str | None = None
     diagnostics_path: str | None = None
     interrupted: bool = False
+    checkpoint_path: str | None = None
+    checkpoints: int = 0
     phase_seconds: dict = field(default_factory=dict)
 
 
@@ -207,19 +209,21 @@ class Simulation:
             cur[order] = a
             field_.assign(wp.array(cur.astype(np.float32), dtype=wp.vec3, device=self.device))
 
-    def save_checkpoint(self, path):
-        """Save every state field (in id order) and the clock to a .npz; `load_checkpoint` resumes it."""
+    def save_checkpoint(self, path, *, frame: int | None = None, fps: float | None = None):
+        """Save every state field (in the live order), the clock and the solver history to a .npz;
+        `load_checkpoint` resumes it bit for bit (io/checkpoint.py)."""
         from .io.checkpoint import save_checkpoint
 
-        return save_checkpoint(self, path)
+        return save_checkpoint(self, path, frame=frame, fps=fps)
 
-    def load_checkpoint(self, path) -> None:
-        """Resume from a checkpoint of the same scene written by `save_checkpoint`."""
+    def load_checkpoint(self, path) -> dict:
+        """Resume from a checkpoint of the same scene written by `save_checkpoint`; returns its metadata."""
         from .io.checkpoint import load_checkpoint
 
         self._edits += 1
-        load_checkpoint(self, path)
+        meta = load_checkpoint(self, path)
         self._edits += 1
+        return meta
 
     def diagnostics(self) -> dict:
         """Diagnostics of the current state (METHODS.md), refreshed at the current positions."""
@@ -237,9 +241,13 @@ class Simulation:
 
     # --- running ------------------------------------------------------------------------------
     def run(self, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
-            progress=None, diagnostics: bool | None = None) -> RunSummary:
+            progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
+            checkpoint=None) -> RunSummary:
         """Integrate to end_time [s] (scene default), writing a frame every 1/fps s to `output` (.usdc/.usda;
-        None: no file) and diagnostics CSV beside it. `progress(sim)` is called after every step."""
+        None: no file) and diagnostics CSV beside it. `progress(sim)` is called after every step.
+        checkpoint_every K: after every K-th frame and the last one save a checkpoint to `checkpoint`
+        (default <output>.checkpoint.npz), replaced each time; frames are numbered round(time * fps),
+        so a run resumed from a checkpoint continues the numbers."""
         end = float(end_time if end_time is not None else self.config.end_time)
         fps = float(fps if fps is not None else self.config.fps)
         writer = diag_writer = None
@@ -255,8 +263,16 @@ class Simulation:
                 diag_path = Path(output).with_suffix(".diagnostics.csv")
                 diag_writer = DiagnosticsWriter(diag_path)
                 summary.diagnostics_path = str(diag_path)
+        if checkpoint_every is not None:
+            if int(checkpoint_every) != checkpoint_every or checkpoint_every < 1:
+                raise WarpsphError(f"--checkpoint-every: expected a whole number of frames >= 1, got {checkpoint_every!r}")
+            if checkpoint is None and output is None:
+                raise WarpsphError("--checkpoint-every: needs an output (the checkpoint is written beside it)")
+            checkpoint = Path(checkpoint) if checkpoint is not None else Path(output).with_suffix(".checkpoint.npz")
+            summary.checkpoint_path = str(checkpoint)
         wall0 = _time.perf_counter()
         frame = int(round(self.time * fps))
+        first_frame = frame
         total_p = total_d = 0
         steps_start = self.step_count
         try:
@@ -271,6 +287,11 @@ class Simulation:
                         progress(self)
                 frame += 1
                 self._emit_frame(frame, writer, diag_writer, summary)
+                last = not self.time < end - 1e-9 * max(end, 1.0)
+                if checkpoint_every is not None and ((frame - first_frame) % checkpoint_every == 0 or last):
+                    with self.timers.phase("output"), _interrupt_deferred():
+                        self.save_checkpoint(checkpoint, frame=frame, fps=fps)
+                        summary.checkpoints += 1
         except KeyboardInterrupt:
             summary.interrupted = True
         finally:

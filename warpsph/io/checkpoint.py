@@ -1,5 +1,8 @@
-"""Checkpoints: every State field (angular velocity and warm-start pressures included) plus the clock,
-saved in particle-id order to a compressed .npz, so a run can stop and go on bit for bit."""
+"""Checkpoints: every State field (angular velocity and warm-start pressures included) in the live
+(cell-reordered) particle order, the clock, the step counter (which sets the reorder phase) and the
+solvers' warm-start history, saved to a compressed .npz, so a run can stop and go on bit for bit: the
+neighbour sums of the resumed run add the same terms in the same order. The last written frame and
+the frame rate let `warpsph run --resume` continue the frame numbers."""
 from __future__ import annotations
 
 import json
@@ -11,17 +14,17 @@ import warp as wp
 
 from ..errors import WarpsphError
 
-FORMAT = "warpsph-checkpoint-1"
+FORMAT = "warpsph-checkpoint-2"
 
 
-def save_checkpoint(sim, path) -> Path:
-    """Write `sim`'s state to `path` (.npz), atomically (temp file + rename)."""
+def save_checkpoint(sim, path, *, frame: int | None = None, fps: float | None = None) -> Path:
+    """Write `sim`'s state to `path` (.npz), atomically (temp file + rename); `frame`, `fps`: the last
+    frame written and the frame rate of the run (for --resume)."""
     path = Path(path)
-    order = np.argsort(sim.state.particle_id.numpy(), kind="stable")
-    arrays = {f"field_{name}": arr.numpy()[order] for name, arr in sim.state.fields.items()}
+    arrays = {f"field_{name}": arr.numpy() for name, arr in sim.state.fields.items()}  # live order
     meta = {"format": FORMAT, "time": sim.time, "step_count": sim.step_count, "dt": sim.solver.dt,
             "fluid_count": sim.model.fluid_count, "solver": sim.solver.name,
-            "last_dt": sim.solver.solve_history()}
+            "last_dt": sim.solver.solve_history(), "frame": frame, "fps": fps}
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     with open(tmp, "wb") as f:
         np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
@@ -29,8 +32,9 @@ def save_checkpoint(sim, path) -> Path:
     return path
 
 
-def load_checkpoint(sim, path) -> None:
-    """Restore a checkpoint written by `save_checkpoint` for the same scene into `sim`."""
+def load_checkpoint(sim, path) -> dict:
+    """Restore a checkpoint written by `save_checkpoint` for the same scene into `sim`; returns its
+    metadata ({"time", "step_count", "frame", "fps", ...})."""
     path = Path(path)
     try:
         data = np.load(path, allow_pickle=False)
@@ -49,3 +53,4 @@ def load_checkpoint(sim, path) -> None:
         arr.assign(wp.array(data[f"field_{name}"], dtype=arr.dtype, device=sim.device))  # in place: a captured step stays valid
     sim.time, sim.step_count = float(meta["time"]), int(meta["step_count"])
     sim.solver.restore_history(float(meta["dt"]), meta.get("last_dt") or {})
+    return meta
