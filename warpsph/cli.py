@@ -168,7 +168,8 @@ def cmd_run(args) -> int:
                 bar.update(s.time - last[0])
                 last[0] = s.time
                 rate = s.step_count / max(bar.format_dict["elapsed"], 1e-9)
-                bar.set_postfix_str(f"{s.model.fluid_count} particles, {rate:.1f} steps/s", refresh=False)
+                removed = f" ({s.removed_count} removed)" if s.removed_count else ""
+                bar.set_postfix_str(f"{s.model.fluid_count} particles{removed}, {rate:.1f} steps/s", refresh=False)
 
     try:
         summary = sim.run(output=output, progress=progress, checkpoint_every=args.checkpoint_every)
@@ -180,7 +181,8 @@ def cmd_run(args) -> int:
         print(f"warpsph: {status}: {summary.steps} steps, {summary.simulated_time:.4g} s simulated in {summary.wall_seconds:.1f} s wall "
               f"({summary.wall_seconds / max(summary.simulated_time, 1e-12):.2f} s per simulated s), "
               f"mean solver iterations {summary.mean_pressure_iterations:.1f} (divergence {summary.mean_divergence_iterations:.1f}), "
-              f"max density error {100 * summary.max_density_error:.2f} % on {sim.device}, {_graph_summary(sim.solver, summary.steps)}\n"
+              f"max density error {100 * summary.max_density_error:.2f} % on {sim.device}, {_graph_summary(sim.solver, summary.steps)}"
+              + (f", {summary.removed} particles removed for leaving the domain" if summary.removed else "") + "\n"
               f"warpsph: wrote {summary.frames} frames to {summary.output}"
               + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else "")
               + (f"; checkpoint {summary.checkpoint_path}" if summary.checkpoints else ""))

@@ -12,9 +12,12 @@ COLUMNS = (
     "angular_momentum_orbital_x", "angular_momentum_orbital_y", "angular_momentum_orbital_z",
     "angular_momentum_spin_x", "angular_momentum_spin_y", "angular_momentum_spin_z",
     "max_density_error", "mean_density_error", "mean_pressure_iterations", "mean_divergence_iterations",
+    "fluid_particles", "removed_particles", "removed_mass",
 )
 """Columns of the diagnostics CSV. Energies [J], momenta [kg m/s], angular momenta [kg m^2/s],
-enstrophy sum_i V_i |<curl v>_i|^2 [m^3/s^2] (m^2/s^2 per unit depth in 2D), density errors as fractions."""
+enstrophy sum_i V_i |<curl v>_i|^2 [m^3/s^2] (m^2/s^2 per unit depth in 2D), density errors as fractions;
+fluid_particles: particles simulated, removed_particles: removed so far for leaving the domain, removed_mass
+their mass [kg] (fluid_particles + removed_particles is the initial count)."""
 
 
 def frame_diagnostics(*, mass: float, rest_density: float, position, velocity, density, curl, angular_velocity=None,

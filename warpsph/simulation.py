@@ -62,6 +62,7 @@ class RunSummary:
     diagnostics_path: str | None = None
     interrupted: bool = False
     checkpoint_path: str | None = None
+    removed: int = 0  # particles removed for leaving the domain
     checkpoints: int = 0
     phase_seconds: dict = field(default_factory=dict)
 
@@ -96,6 +97,24 @@ class Simulation:
         self.model, self.state = ModelBuilder(scene, self.device).finalize()
         if self.model.fluid_count == 0:
             raise WarpsphError(f"{scene.path}: fluid_blocks: the scene holds no fluid particles")
+        self._graph = graph
+        self._build_solver()
+        self.time = 0.0
+        self.step_count = 0
+        self.frame_diagnostics: list[dict] = []
+        self.removed_count = 0  # particles removed for leaving the domain (`remove_outside`)
+        self._iterations = [0, 0, 0]  # steps, pressure iterations, divergence iterations since the last frame
+        self._edits = 0  # position or order changes besides steps (set_fluid_numpy, reorder, checkpoint load)
+        self._lists_built_at = None  # (step_count, _edits) when refresh_fields built the solver's lists
+        dom, ext = scene.domain, np.asarray(scene.domain.max) - np.asarray(scene.domain.min)
+        margin = dom.removal_margin * float(ext[:self.model.dimension].max())
+        keep = [not dom.periodic[a] and a < self.model.dimension for a in range(3)]
+        self._removal_lo = np.where(keep, np.asarray(dom.min) - margin, -np.inf)
+        self._removal_hi = np.where(keep, np.asarray(dom.max) + margin, np.inf)
+
+    def _build_solver(self) -> None:
+        """Force plug-ins and the solver for the current model and state (again after `remove_outside`)."""
+        scene, graph = self.scene, self._graph
         fluid = scene.fluid
         forces = []
         viscosity = ForceViscosity(viscosity=fluid.viscosity, xsph=fluid.xsph, operator=fluid.viscosity_operator)
@@ -115,13 +134,39 @@ class Simulation:
         self.solver = SOLVERS[scene.solver.name](self.model, self.state, options=scene.solver.options, forces=forces,
                                                  config=self.config, timers=self.timers, graph=graph,
                                                  shifting=ParticleShifting(fluid.shifting, compression_threshold=1.05) if fluid.shifting > 0.0 else None)
-        self.time = 0.0
-        self.step_count = 0
-        self.frame_diagnostics: list[dict] = []
         self._curl = wp.zeros(self.model.fluid_count, dtype=wp.vec3, device=self.device)
-        self._iterations = [0, 0, 0]  # steps, pressure iterations, divergence iterations since the last frame
-        self._edits = 0  # position or order changes besides steps (set_fluid_numpy, reorder, checkpoint load)
-        self._lists_built_at = None  # (step_count, _edits) when refresh_fields built the solver's lists
+
+    def remove_outside(self) -> int:
+        """Remove the particles farther outside the domain box than domain.removal_margin (non-periodic axes):
+        every state array is compacted to the particles kept (their order kept) and the solver rebuilt on them,
+        so removed particles cost nothing. Returns how many were removed (also added to `removed_count`)."""
+        x = self.state.position.numpy()
+        out = np.any((x < self._removal_lo) | (x > self._removal_hi), axis=1)
+        removed = int(out.sum())
+        if removed:
+            self._resize(np.flatnonzero(~out))
+            self.removed_count += removed
+        return removed
+
+    def _resize(self, keep: np.ndarray) -> None:
+        """Keep the particles at indices `keep` (live order) of every state field; rebuild the solver."""
+        from .model import State
+
+        if len(keep) == 0:
+            raise SimulationError("every fluid particle left the domain", step=self.step_count, time=self.time)
+        values = {name: arr.numpy()[keep] for name, arr in self.state.fields.items()}
+        dtypes = {name: arr.dtype for name, arr in self.state.fields.items()}
+        dt, history = self.solver.dt, self.solver.solve_history()
+        self.model.fluid_count = len(keep)
+        self.state = State(self.device)
+        for name in ("position", "velocity", "density", "pressure", "particle_id"):
+            self.state.add_field(name, wp.array(values[name], dtype=dtypes[name], device=self.device))
+        self._build_solver()  # plug-ins and solver register their own fields again, sized to the new count
+        for name, arr in self.state.fields.items():
+            if name in values:
+                arr.assign(wp.array(values[name], dtype=dtypes[name], device=self.device))
+        self.solver.restore_history(dt, history)
+        self._edits += 1
 
     # --- stepping -----------------------------------------------------------------------------
     def step(self, *, dt_limit: float = math.inf):
@@ -235,7 +280,8 @@ class Simulation:
                               position=f["position"], velocity=f["velocity"], density=f["density"], curl=f["vorticity"],
                               angular_velocity=f.get("angular_velocity"), microinertia=theta)
         steps = max(self._iterations[0], 1)
-        d.update(time=self.time, steps=self.step_count, dt=self.solver.dt,
+        d.update(time=self.time, steps=self.step_count, dt=self.solver.dt, fluid_particles=self.model.fluid_count,
+                 removed_particles=self.removed_count, removed_mass=self.removed_count * self.model.particle_mass,
                  mean_pressure_iterations=self._iterations[1] / steps, mean_divergence_iterations=self._iterations[2] / steps)
         return d, f
 
@@ -286,6 +332,7 @@ class Simulation:
                     if progress is not None:
                         progress(self)
                 frame += 1
+                self.remove_outside()
                 self._emit_frame(frame, writer, diag_writer, summary)
                 last = not self.time < end - 1e-9 * max(end, 1.0)
                 if checkpoint_every is not None and ((frame - first_frame) % checkpoint_every == 0 or last):
@@ -299,6 +346,7 @@ class Simulation:
                 writer.close()
             if diag_writer is not None:
                 diag_writer.close()
+            summary.removed = self.removed_count
             summary.steps = self.step_count - steps_start
             summary.simulated_time = self.time
             summary.wall_seconds = _time.perf_counter() - wall0

@@ -24,7 +24,8 @@ def save_checkpoint(sim, path, *, frame: int | None = None, fps: float | None = 
     arrays = {f"field_{name}": arr.numpy() for name, arr in sim.state.fields.items()}  # live order
     meta = {"format": FORMAT, "time": sim.time, "step_count": sim.step_count, "dt": sim.solver.dt,
             "fluid_count": sim.model.fluid_count, "solver": sim.solver.name,
-            "last_dt": sim.solver.solve_history(), "frame": frame, "fps": fps}
+            "last_dt": sim.solver.solve_history(), "frame": frame, "fps": fps,
+            "removed_count": sim.removed_count}
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     with open(tmp, "wb") as f:
         np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
@@ -43,6 +44,10 @@ def load_checkpoint(sim, path) -> dict:
         raise WarpsphError(f"{path}: not a readable warpsph checkpoint ({e})") from None
     if meta.get("format") != FORMAT:
         raise WarpsphError(f"{path}: format {meta.get('format')!r} is not {FORMAT!r}")
+    removed = int(meta.get("removed_count", 0))
+    if meta["fluid_count"] + removed == sim.model.fluid_count + sim.removed_count and meta["solver"] == sim.solver.name \
+            and meta["fluid_count"] != sim.model.fluid_count:
+        sim._resize(np.arange(meta["fluid_count"]))  # particles had left the domain: the fields are overwritten below
     if meta["fluid_count"] != sim.model.fluid_count or meta["solver"] != sim.solver.name:
         raise WarpsphError(f"{path}: checkpoint of {meta['fluid_count']} particles ({meta['solver']}) does not match "
                            f"this simulation ({sim.model.fluid_count} particles, {sim.solver.name})")
@@ -52,5 +57,6 @@ def load_checkpoint(sim, path) -> dict:
     for name, arr in list(sim.state.fields.items()):
         arr.assign(wp.array(data[f"field_{name}"], dtype=arr.dtype, device=sim.device))  # in place: a captured step stays valid
     sim.time, sim.step_count = float(meta["time"]), int(meta["step_count"])
+    sim.removed_count = removed
     sim.solver.restore_history(float(meta["dt"]), meta.get("last_dt") or {})
     return meta
