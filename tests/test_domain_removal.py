@@ -55,3 +55,18 @@ def test_checkpoint_after_removal_resumes(tmp_path, monkeypatch):
     b.run(end_time=1.0)
     assert b.removed_count == a.removed_count and b.step_count == a.step_count
     np.testing.assert_array_equal(a.fluid_numpy(refresh=False)["position"], b.fluid_numpy(refresh=False)["position"])
+
+
+def test_a_particle_thrown_out_far_faster_than_gravity_allows_is_a_blow_up():
+    """A particle leaving at 30 m/s (set after start-up; falling through the box gives about 4 m/s)
+    stops the run with the blow-up error instead of being removed quietly."""
+    from warpsph.errors import SimulationError
+
+    sim = warpsph.Simulation(spill_scene())
+    f = sim.fluid_numpy(refresh=False)
+    v = f["velocity"]
+    v[np.argmax(f["position"][:, 1])] = (0.0, 30.0, 0.0)  # the top particle, straight up
+    sim.set_fluid_numpy(velocity=v)
+    with pytest.raises(SimulationError, match="left the domain at up to .* far above"):
+        sim.run(end_time=0.3)
+    assert sim.removed_count == 0

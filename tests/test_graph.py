@@ -171,7 +171,8 @@ def test_a_blow_up_inside_a_captured_step_stops_the_run():
     """The blow-up checks of a captured step come back with its report. A NaN velocity put into one
     particle between two replays must stop the next (replayed) step with the non-finite error naming
     the step and time, and a WCSPH run far too stiff for its step (c = 1 m/s, dt_max = 0.05 s; the
-    frame's density abort lifted) must stop once particles leave the domain."""
+    frame's density abort lifted; particles that leave kept flying, not removed) must stop once particles
+    leave the domain by ten box sizes."""
     sim = make("micropolar", "on")
     steps(sim, 4)
     assert sim.solver.graph_captures == 1
@@ -185,7 +186,7 @@ def test_a_blow_up_inside_a_captured_step_stops_the_run():
     scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["dam_break"],
                                overrides=["simulation.particle_radius=0.1", "simulation.dt_max=0.05", "simulation.cfl=1.0", 'solver.name="wcsph"',
                                           "solver.speed_of_sound=1.0", "solver.clamp_negative_pressure=false",
-                                          "simulation.max_density_error_abort=10"])
+                                          "simulation.max_density_error_abort=10", 'domain.outside="keep"'])
     sim = warpsph.Simulation(scene, device=DEVICE, graph="on")
     with pytest.raises(SimulationError, match="left the domain") as info:
         sim.run(end_time=50.0)

@@ -55,8 +55,11 @@ DOMAIN = (
     Param("min", "vec3", None, unit="m", doc="lower corner; absent: bounding box of walls and fluid blocks, padded"),
     Param("max", "vec3", None, unit="m", doc="upper corner; give both min and max or neither"),
     Param("periodic", "strlist", (), doc="periodic axes (2D: no 'z'); needs explicit min and max", choices=AXES),
-    Param("removal_margin", "float", 0.25, 0.0, 5.0, doc="a particle farther outside the domain box than this "
-          "fraction of its largest side is removed at the next frame (counted in the diagnostics)"),
+    Param("outside", "str", "remove", doc="particles that leave the domain box by more than removal_margin: 'remove' "
+          "them at the next frame (counted in the diagnostics), or 'keep' them flying (stopped as a blow-up ten box "
+          "sizes out)", choices=("remove", "keep")),
+    Param("removal_margin", "float", 0.25, 0.0, 5.0, doc="how far outside the domain box a particle is removed, as a "
+          "fraction of the box's largest side"),
 )
 
 SOLVER = (
@@ -179,6 +182,7 @@ class DomainConfig:
     periodic: tuple
     explicit: bool
     removal_margin: float = 0.25
+    outside: str = "remove"
 
 
 @dataclass
@@ -303,7 +307,7 @@ class Scene:
         fluid.update(self.fluid.method_tables)
         domain = {"min": self.domain.min, "max": self.domain.max,
                   "periodic": [a for a, p in zip(AXES, self.domain.periodic) if p],
-                  "removal_margin": self.domain.removal_margin}
+                  "outside": self.domain.outside, "removal_margin": self.domain.removal_margin}
         return _plain({
             "simulation": asdict(self.simulation),
             "domain": domain,
@@ -915,14 +919,14 @@ def _resolve_domain(ctx, v: dict, sim: SimulationConfig, blocks: list, walls: li
     """Explicit domain, or the bounding box of walls, obstacles and blocks padded by (layers + 1) 2r."""
     periodic = tuple(a in v["periodic"] for a in AXES)
     if v["min"] is not None:
-        return DomainConfig(v["min"], v["max"], periodic, True, v["removal_margin"])
+        return DomainConfig(v["min"], v["max"], periodic, True, v["removal_margin"], v["outside"])
     boxes = [(b.min, b.max) for b in blocks] + [(w.min, w.max) for w in walls]
     boxes += [(tuple(o.mesh.bounds[0]), tuple(o.mesh.bounds[1])) for o in obstacles]
     pad = (max([w.layers for w in walls] + [o.layers for o in obstacles], default=1) + 1) * 2.0 * sim.particle_radius
     pads = [pad if a < ctx.dim else 0.0 for a in range(3)]
     lo = tuple(min(b[0][a] for b in boxes) - pads[a] for a in range(3))
     hi = tuple(max(b[1][a] for b in boxes) + pads[a] for a in range(3))
-    return DomainConfig(lo, hi, periodic, False, v["removal_margin"])
+    return DomainConfig(lo, hi, periodic, False, v["removal_margin"], v["outside"])
 
 
 def wall_inner_box(wall: WallConfig, dimension: int) -> tuple:

@@ -111,6 +111,14 @@ class Simulation:
         keep = [not dom.periodic[a] and a < self.model.dimension for a in range(3)]
         self._removal_lo = np.where(keep, np.asarray(dom.min) - margin, -np.inf)
         self._removal_hi = np.where(keep, np.asarray(dom.max) + margin, np.inf)
+        # speeds a particle can reach by falling through the domain and its margin, plus the fastest start and
+        # wall; a leaving particle three times faster than that was thrown out by a blow-up
+        fall = math.sqrt(2.0 * float(np.linalg.norm(self.config.gravity)) * (float(ext.max()) + 2.0 * margin))
+        start = float(np.linalg.norm(self.state.velocity.numpy(), axis=1).max())
+        walls = max([float(np.linalg.norm(w.velocity)) for w in scene.walls] +
+                    [float(np.linalg.norm(o.linear_velocity)) + float(np.linalg.norm(o.angular_velocity)) * float(ext.max())
+                     for o in scene.obstacles] + [0.0])
+        self._removal_speed = 3.0 * (fall + start + walls)
 
     def _build_solver(self) -> None:
         """Force plug-ins and the solver for the current model and state (again after `remove_outside`)."""
@@ -137,13 +145,21 @@ class Simulation:
         self._curl = wp.zeros(self.model.fluid_count, dtype=wp.vec3, device=self.device)
 
     def remove_outside(self) -> int:
-        """Remove the particles farther outside the domain box than domain.removal_margin (non-periodic axes):
+        """Remove the particles farther outside the domain box than domain.removal_margin (non-periodic axes;
+        domain.outside = "remove"; a leaving particle far faster than gravity and the walls allow is a blow-up):
         every state array is compacted to the particles kept (their order kept) and the solver rebuilt on them,
         so removed particles cost nothing. Returns how many were removed (also added to `removed_count`)."""
+        if self.scene.domain.outside != "remove":
+            return 0
         x = self.state.position.numpy()
         out = np.any((x < self._removal_lo) | (x > self._removal_hi), axis=1)
         removed = int(out.sum())
         if removed:
+            speed = float(np.linalg.norm(self.state.velocity.numpy()[out], axis=1).max())
+            if not speed <= self._removal_speed:  # (NaN too) a blow-up, not spray
+                raise SimulationError(f"{removed} particle(s) left the domain at up to {speed:.3g} m/s, far above the "
+                                      f"{self._removal_speed / 3:.3g} m/s that gravity and the walls can give; the run "
+                                      f"blew up (try a smaller dt_max or cfl)", step=self.step_count, time=self.time)
             self._resize(np.flatnonzero(~out))
             self.removed_count += removed
         return removed
@@ -157,6 +173,7 @@ class Simulation:
         values = {name: arr.numpy()[keep] for name, arr in self.state.fields.items()}
         dtypes = {name: arr.dtype for name, arr in self.state.fields.items()}
         dt, history = self.solver.dt, self.solver.solve_history()
+        counters = {k: getattr(self.solver, k) for k in ("graph_captures", "graph_overflows", "graph_replays")}
         self.model.fluid_count = len(keep)
         self.state = State(self.device)
         for name in ("position", "velocity", "density", "pressure", "particle_id"):
@@ -166,6 +183,8 @@ class Simulation:
             if name in values:
                 arr.assign(wp.array(values[name], dtype=dtypes[name], device=self.device))
         self.solver.restore_history(dt, history)
+        for k, v in counters.items():  # the run's totals, across rebuilds
+            setattr(self.solver, k, v)
         self._edits += 1
 
     # --- stepping -----------------------------------------------------------------------------
