@@ -6,6 +6,7 @@ Signals need real processes (a tiny 2D scene, about 2 s each); everything else r
 """
 import csv
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -168,7 +169,10 @@ def test_full_disk_at_start(tiny, monkeypatch, capsys):
 @pytest.mark.parametrize("suffix", [".usdc", ".usda"])
 def test_disk_filling_mid_run(suffix, tiny, monkeypatch, capsys):
     """The disk fills after 5 saves: exit 2, one line, the file opens with every frame saved before, as many
-    CSV rows, no private files."""
+    CSV rows, no private files. A .usdc file whose frames cannot be merged at the end (here the free space
+    drops to 1 kB at once) is the main layer that reads them from run.usdc.clips/, which then holds only
+    the published static layer and chunks (a disk filling gradually leaves room for the merge:
+    test_disk_filling_mid_run_on_a_small_tmpfs)."""
     saves = []
     monkeypatch.setattr(usd, "_free_bytes", lambda folder: saves.append(1) or (1e12 if len(saves) <= 6 else 1000.0))
     out = tiny / f"run{suffix}"
@@ -177,7 +181,10 @@ def test_disk_filling_mid_run(suffix, tiny, monkeypatch, capsys):
     assert len(lines) == 1 and "no space left on device" in lines[0] and str(out) in lines[0], lines
     frames = read_frames(out)["frames"]
     assert frames >= 3 and len(rows(tiny / "run.diagnostics.csv")) == frames
-    assert sorted(os.listdir(tiny)) == sorted(["run.diagnostics.csv", out.name, "tiny.toml"])
+    clips = [out.name + ".clips"] if suffix == ".usdc" else []
+    assert sorted(os.listdir(tiny)) == sorted(["run.diagnostics.csv", out.name, "tiny.toml"] + clips)
+    for folder in clips:
+        assert all(re.fullmatch(r"static\.usdc|chunk-\d+\.usdc", f) for f in os.listdir(tiny / folder)), os.listdir(tiny / folder)
 
 
 def test_a_csv_write_failure_leaves_matching_files(tiny, monkeypatch, capsys):
@@ -226,3 +233,36 @@ def test_disk_filling_mid_run_on_a_small_tmpfs(small_tmpfs, tmp_path):
     frames = read_frames(out)["frames"]
     assert frames > 10 and len(rows(small_tmpfs / "run.diagnostics.csv")) == frames
     assert sorted(os.listdir(small_tmpfs)) == ["run.diagnostics.csv", "run.usdc"]
+
+
+KILLED_WRITER = """
+import os, sys
+import numpy as np
+from warpsph.io.usd import UsdWriter
+w = UsdWriter(sys.argv[1], fps=10, dimension=3, particle_radius=0.01)
+for k in range(40):
+    x = np.full((5, 3), 0.01 * k)
+    w.write_frame(k, positions=x, velocities=x, ids=np.arange(5))
+os._exit(0)  # like SIGKILL: no close, no merge
+"""
+
+
+def test_a_killed_runs_clips_folder_is_kept_while_its_file_reads_it(tiny, capsys):
+    """A killed .usdc writer leaves its main layer reading the frames from run.usdc.clips/. The next start
+    keeps that folder (less the dead writer's private files) and the file stays readable; the new run
+    takes run.1.usdc. A folder no file refers to (its file deleted) is removed."""
+    subprocess.run([sys.executable, "-c", KILLED_WRITER, "run.usdc"], cwd=tiny, check=True,
+                   env={**os.environ, "PYTHONPATH": str(ROOT)})
+    clips = tiny / "run.usdc.clips"
+    assert any(".tmp-" in f for f in os.listdir(clips))  # the dead writer's working files and mirrors
+    assert read_frames(tiny / "run.usdc")["frames"] == 40
+    assert cli(["run", "tiny.toml", "-q", "-o", "run.usdc"]) == 0
+    assert "writing run.1.usdc" in capsys.readouterr().err
+    assert all(re.fullmatch(r"static\.usdc|chunk-\d+\.usdc", f) for f in os.listdir(clips)), os.listdir(clips)
+    assert read_frames(tiny / "run.usdc")["frames"] == 40
+    assert read_frames(tiny / "run.1.usdc")["frames"] > 0 and not (tiny / "run.1.usdc.clips").exists()
+
+    (tiny / "run.usdc").unlink()
+    assert cli(["run", "tiny.toml", "-q", "-o", "run.usdc"]) == 0
+    assert sorted(os.listdir(tiny)) == sorted(["run.usdc", "run.diagnostics.csv", "run.1.usdc", "run.1.diagnostics.csv",
+                                               "tiny.toml"])

@@ -38,6 +38,19 @@ def _positive_float(flag):
     return parse
 
 
+def _positive_int(flag):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag}: expected a whole number, got '{text}'") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{flag}: must be >= 1, got '{text}'")
+        return value
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="warpsph", description="SPH fluid simulator on NVIDIA Warp (CPU or CUDA), writing USD animations.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -52,6 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
     run.add_argument("--overwrite", action="store_true", help="replace an existing output file instead of choosing a new name")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    run.add_argument("--checkpoint-every", type=_positive_int("--checkpoint-every"), metavar="K",
+                     help="save <output>.checkpoint.npz after every K frames and at the end (replaced each time)")
+    run.add_argument("--resume", metavar="FILE", help="continue the run saved in checkpoint FILE (same scene): "
+                     "frames go to a new output, numbered on from the checkpoint's frame")
     info = sub.add_parser("info", help="print a scene's resolved parameters and particle counts")
     info.add_argument("scene", nargs="?", help="scene file (.toml)")
     info.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
@@ -148,6 +165,8 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
     for k in range(10000):
         usd = path if k == 0 else path.with_name(f"{path.stem}.{k}{path.suffix}")
         csv = diagnostics_path(usd) if want_csv else None
+        if usd.with_name(usd.name + ".clips").exists():
+            continue  # the frames of a killed run's file of this name (or of one being written)
         usd_id = _create_exclusive(usd)
         if usd_id is None:
             continue
@@ -218,6 +237,8 @@ def _run(args, scene, output: Path) -> int:
     from .simulation import Simulation
 
     sim = Simulation(scene, device=args.device, graph=args.graph)
+    if args.resume:
+        sim.load_checkpoint(args.resume)
     end = scene.simulation.end_time
     bar = None
     progress = None
@@ -226,17 +247,19 @@ def _run(args, scene, output: Path) -> int:
 
         bar = tqdm(total=end, unit="sim s", bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}{postfix}]",
                    file=sys.stderr, dynamic_ncols=True)
-        last = [0.0]
+        last = [sim.time]
+        bar.update(sim.time)
 
         def progress(s):
             if s.step_count % 5 == 0 or s.time >= end:
                 bar.update(s.time - last[0])
                 last[0] = s.time
                 rate = s.step_count / max(bar.format_dict["elapsed"], 1e-9)
-                bar.set_postfix_str(f"{s.model.fluid_count} particles, {rate:.1f} steps/s", refresh=False)
+                removed = f" ({s.removed_count} removed)" if s.removed_count else ""
+                bar.set_postfix_str(f"{s.model.fluid_count} particles{removed}, {rate:.1f} steps/s", refresh=False)
 
     try:
-        summary = sim.run(output=output, progress=progress)
+        summary = sim.run(output=output, progress=progress, checkpoint_every=args.checkpoint_every)
     finally:
         if bar is not None:
             bar.close()
@@ -249,9 +272,11 @@ def _run(args, scene, output: Path) -> int:
         print(f"warpsph: {status}: {summary.steps} steps, {summary.simulated_time:.4g} s simulated in {summary.wall_seconds:.1f} s wall "
               f"({summary.wall_seconds / max(summary.simulated_time, 1e-12):.2f} s per simulated s), "
               f"mean solver iterations {summary.mean_pressure_iterations:.1f} (divergence {summary.mean_divergence_iterations:.1f}), "
-              f"max density error {100 * summary.max_density_error:.2f} % on {sim.device}, {_graph_summary(sim.solver, summary.steps)}\n"
+              f"max density error {100 * summary.max_density_error:.2f} % on {sim.device}, {_graph_summary(sim.solver, summary.steps)}"
+              + (f", {summary.removed} particles removed for leaving the domain" if summary.removed else "") + "\n"
               f"warpsph: wrote {summary.frames} frames to {summary.output}"
-              + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else ""))
+              + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else "")
+              + (f"; checkpoint {summary.checkpoint_path}" if summary.checkpoints else ""))
     return 128 + summary.signal if summary.interrupted else 0
 
 

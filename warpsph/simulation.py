@@ -46,6 +46,9 @@ class RunSummary:
     diagnostics_path: str | None = None
     interrupted: bool = False
     signal: int = 0  # the signal that interrupted the run (signal.SIGINT for Ctrl-C), 0 if none
+    checkpoint_path: str | None = None
+    removed: int = 0  # particles removed for leaving the domain
+    checkpoints: int = 0
     phase_seconds: dict = field(default_factory=dict)
 
 
@@ -79,6 +82,32 @@ class Simulation:
         self.model, self.state = ModelBuilder(scene, self.device).finalize()
         if self.model.fluid_count == 0:
             raise WarpsphError(f"{scene.path}: fluid_blocks: the scene holds no fluid particles")
+        self._graph = graph
+        self._build_solver()
+        self.time = 0.0
+        self.step_count = 0
+        self.frame_diagnostics: list[dict] = []
+        self.removed_count = 0  # particles removed for leaving the domain (`remove_outside`)
+        self._iterations = [0, 0, 0]  # steps, pressure iterations, divergence iterations since the last frame
+        self._edits = 0  # position or order changes besides steps (set_fluid_numpy, reorder, checkpoint load)
+        self._lists_built_at = None  # (step_count, _edits) when refresh_fields built the solver's lists
+        dom, ext = scene.domain, np.asarray(scene.domain.max) - np.asarray(scene.domain.min)
+        margin = dom.removal_margin * float(ext[:self.model.dimension].max())
+        keep = [not dom.periodic[a] and a < self.model.dimension for a in range(3)]
+        self._removal_lo = np.where(keep, np.asarray(dom.min) - margin, -np.inf)
+        self._removal_hi = np.where(keep, np.asarray(dom.max) + margin, np.inf)
+        # speeds a particle can reach by falling through the domain and its margin, plus the fastest start and
+        # wall; a leaving particle three times faster than that was thrown out by a blow-up
+        fall = math.sqrt(2.0 * float(np.linalg.norm(self.config.gravity)) * (float(ext.max()) + 2.0 * margin))
+        start = float(np.linalg.norm(self.state.velocity.numpy(), axis=1).max())
+        walls = max([float(np.linalg.norm(w.velocity)) for w in scene.walls] +
+                    [float(np.linalg.norm(o.linear_velocity)) + float(np.linalg.norm(o.angular_velocity)) * float(ext.max())
+                     for o in scene.obstacles] + [0.0])
+        self._removal_speed = 3.0 * (fall + start + walls)
+
+    def _build_solver(self) -> None:
+        """Force plug-ins and the solver for the current model and state (again after `remove_outside`)."""
+        scene, graph = self.scene, self._graph
         fluid = scene.fluid
         forces = []
         viscosity = ForceViscosity(viscosity=fluid.viscosity, xsph=fluid.xsph, operator=fluid.viscosity_operator)
@@ -98,13 +127,50 @@ class Simulation:
         self.solver = SOLVERS[scene.solver.name](self.model, self.state, options=scene.solver.options, forces=forces,
                                                  config=self.config, timers=self.timers, graph=graph,
                                                  shifting=ParticleShifting(fluid.shifting, compression_threshold=1.05) if fluid.shifting > 0.0 else None)
-        self.time = 0.0
-        self.step_count = 0
-        self.frame_diagnostics: list[dict] = []
         self._curl = wp.zeros(self.model.fluid_count, dtype=wp.vec3, device=self.device)
-        self._iterations = [0, 0, 0]  # steps, pressure iterations, divergence iterations since the last frame
-        self._edits = 0  # position or order changes besides steps (set_fluid_numpy, reorder, checkpoint load)
-        self._lists_built_at = None  # (step_count, _edits) when refresh_fields built the solver's lists
+
+    def remove_outside(self) -> int:
+        """Remove the particles farther outside the domain box than domain.removal_margin (non-periodic axes;
+        domain.outside = "remove"; a leaving particle far faster than gravity and the walls allow is a blow-up):
+        every state array is compacted to the particles kept (their order kept) and the solver rebuilt on them,
+        so removed particles cost nothing. Returns how many were removed (also added to `removed_count`)."""
+        if self.scene.domain.outside != "remove":
+            return 0
+        x = self.state.position.numpy()
+        out = np.any((x < self._removal_lo) | (x > self._removal_hi), axis=1)
+        removed = int(out.sum())
+        if removed:
+            speed = float(np.linalg.norm(self.state.velocity.numpy()[out], axis=1).max())
+            if not speed <= self._removal_speed:  # (NaN too) a blow-up, not spray
+                raise SimulationError(f"{removed} particle(s) left the domain at up to {speed:.3g} m/s, far above the "
+                                      f"{self._removal_speed / 3:.3g} m/s that gravity and the walls can give; the run "
+                                      f"blew up (try a smaller dt_max or cfl)", step=self.step_count, time=self.time)
+            self._resize(np.flatnonzero(~out))
+            self.removed_count += removed
+        return removed
+
+    def _resize(self, keep: np.ndarray) -> None:
+        """Keep the particles at indices `keep` (live order) of every state field; rebuild the solver."""
+        from .model import State
+
+        if len(keep) == 0:
+            raise SimulationError("every fluid particle left the domain", step=self.step_count, time=self.time)
+        values = {name: arr.numpy()[keep] for name, arr in self.state.fields.items()}
+        dtypes = {name: arr.dtype for name, arr in self.state.fields.items()}
+        dt, history = self.solver.dt, self.solver.solve_history()
+        counters = {k: getattr(self.solver, k) for k in ("graph_captures", "graph_overflows", "graph_replays")}
+        self.model.fluid_count = len(keep)
+        self.state = State(self.device)
+        for name in ("position", "velocity", "density", "pressure", "particle_id"):
+            self.state.add_field(name, wp.array(values[name], dtype=dtypes[name], device=self.device))
+        self._build_solver()  # plug-ins and solver register their own fields again, sized to the new count
+        for name, arr in self.state.fields.items():
+            if name in values:
+                arr.assign(wp.array(values[name], dtype=dtypes[name], device=self.device))
+        self.solver.restore_history(dt, history)
+        for k, v in counters.items():  # the run's totals, across rebuilds
+            setattr(self.solver, k, v)
+        self._edits += 1
 
     # --- stepping -----------------------------------------------------------------------------
     def step(self, *, dt_limit: float = math.inf):
@@ -192,19 +258,21 @@ class Simulation:
             cur[order] = a
             field_.assign(wp.array(cur.astype(np.float32), dtype=wp.vec3, device=self.device))
 
-    def save_checkpoint(self, path):
-        """Save every state field (in id order) and the clock to a .npz; `load_checkpoint` resumes it."""
+    def save_checkpoint(self, path, *, frame: int | None = None, fps: float | None = None):
+        """Save every state field (in the live order), the clock and the solver history to a .npz;
+        `load_checkpoint` resumes it bit for bit (io/checkpoint.py)."""
         from .io.checkpoint import save_checkpoint
 
-        return save_checkpoint(self, path)
+        return save_checkpoint(self, path, frame=frame, fps=fps)
 
-    def load_checkpoint(self, path) -> None:
-        """Resume from a checkpoint of the same scene written by `save_checkpoint`."""
+    def load_checkpoint(self, path) -> dict:
+        """Resume from a checkpoint of the same scene written by `save_checkpoint`; returns its metadata."""
         from .io.checkpoint import load_checkpoint
 
         self._edits += 1
-        load_checkpoint(self, path)
+        meta = load_checkpoint(self, path)
         self._edits += 1
+        return meta
 
     def diagnostics(self) -> dict:
         """Diagnostics of the current state (METHODS.md), refreshed at the current positions."""
@@ -216,25 +284,38 @@ class Simulation:
                               position=f["position"], velocity=f["velocity"], density=f["density"], curl=f["vorticity"],
                               angular_velocity=f.get("angular_velocity"), microinertia=theta)
         steps = max(self._iterations[0], 1)
-        d.update(time=self.time, steps=self.step_count, dt=self.solver.dt,
+        d.update(time=self.time, steps=self.step_count, dt=self.solver.dt, fluid_particles=self.model.fluid_count,
+                 removed_particles=self.removed_count, removed_mass=self.removed_count * self.model.particle_mass,
                  mean_pressure_iterations=self._iterations[1] / steps, mean_divergence_iterations=self._iterations[2] / steps)
         return d, f
 
     # --- running ------------------------------------------------------------------------------
     def run(self, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
-            progress=None, diagnostics: bool | None = None) -> RunSummary:
+            progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
+            checkpoint=None) -> RunSummary:
         """Integrate to end_time [s] (scene default), writing a frame every 1/fps s to `output` (.usdc/.usda;
         None: no file; an existing file there is replaced) and the diagnostics CSV beside it. `progress(sim)`
         is called after every step. Ctrl-C (KeyboardInterrupt) ends the run with `interrupted` set and
         every frame so far kept. An output that cannot be written raises OutputError after closing the
         files: every frame before the failure stays readable, with as many CSV rows; a run that wrote
-        no frame leaves no file."""
+        no frame leaves no file.
+        checkpoint_every K: after every K-th frame and the last one save a checkpoint to `checkpoint`
+        (default <output>.checkpoint.npz), replaced each time; frames are numbered round(time * fps),
+        so a run resumed from a checkpoint continues the numbers."""
         end = float(end_time if end_time is not None else self.config.end_time)
         fps = float(fps if fps is not None else self.config.fps)
         summary = RunSummary(output=str(output) if output else None)
+        if checkpoint_every is not None:  # checked before any file is created
+            if int(checkpoint_every) != checkpoint_every or checkpoint_every < 1:
+                raise WarpsphError(f"--checkpoint-every: expected a whole number of frames >= 1, got {checkpoint_every!r}")
+            if checkpoint is None and output is None:
+                raise WarpsphError("--checkpoint-every: needs an output (the checkpoint is written beside it)")
+            checkpoint = Path(checkpoint) if checkpoint is not None else Path(output).with_suffix(".checkpoint.npz")
+            summary.checkpoint_path = str(checkpoint)
         writer, diag_writer = self._open_outputs(output, fps, ascii, diagnostics, summary)
         wall0 = _time.perf_counter()
         frame = int(round(self.time * fps))
+        first_frame = frame
         total_p = total_d = 0
         steps_start = self.step_count
         failure = None
@@ -249,14 +330,22 @@ class Simulation:
                     if progress is not None:
                         progress(self)
                 frame += 1
+                self.remove_outside()
                 self._emit_frame(frame, writer, diag_writer, summary)
+                last = not self.time < end - 1e-9 * max(end, 1.0)
+                if checkpoint_every is not None and ((frame - first_frame) % checkpoint_every == 0 or last):
+                    with self.timers.phase("output"), _interrupt_deferred():
+                        self.save_checkpoint(checkpoint, frame=frame, fps=fps)
+                        summary.checkpoints += 1
         except KeyboardInterrupt as e:
             summary.interrupted = True
             summary.signal = getattr(e, "signum", signal.SIGINT)
         except OSError as e:
             failure = e
         finally:
-            self._close_outputs(writer, diag_writer, summary)
+            closing = self._close_outputs(writer, diag_writer, summary)
+            failure = failure or closing
+            summary.removed = self.removed_count
             summary.steps = self.step_count - steps_start
             summary.simulated_time = self.time
             summary.wall_seconds = _time.perf_counter() - wall0
@@ -291,21 +380,26 @@ class Simulation:
             raise
         return writer, diag_writer
 
-    def _close_outputs(self, writer, diag_writer, summary: RunSummary) -> None:
+    def _close_outputs(self, writer, diag_writer, summary: RunSummary) -> OSError | None:
         """Close both files (a signal during the close is held, then ends the run as interrupted); a
-        run that wrote no frame removes them."""
+        run that wrote no frame removes them. Returns the OSError of a close that failed, else None."""
         try:
             with _interrupt_deferred():
                 if summary.frames == 0 and summary.output:
                     self._discard_outputs(writer, diag_writer, summary.output)
                     return
-                if writer is not None:
-                    writer.close()
-                if diag_writer is not None:
-                    diag_writer.close()
+                try:
+                    if writer is not None:
+                        writer.close()  # .usdc: the merge of the chunks; on failure the file reads them
+                finally:
+                    if diag_writer is not None:
+                        diag_writer.close()
         except KeyboardInterrupt as e:
             summary.interrupted = True
             summary.signal = summary.signal or getattr(e, "signum", signal.SIGINT)
+        except OSError as e:  # e.g. no room for the merge: every frame stays readable through the clips
+            return e
+        return None
 
     @staticmethod
     def _discard_outputs(writer, diag_writer, output) -> None:
@@ -314,8 +408,7 @@ class Simulation:
             diag_writer.close()
             _remove(diag_writer.path)
         if writer is not None:
-            writer._failed = True  # nothing to save: drop the private files
-            writer.close()
+            writer.discard()  # nothing to save: the file, its clips folder and the private files go
             _remove(output)
 
     def _write_walls(self, writer) -> None:
@@ -372,4 +465,6 @@ def _output_error(e: OSError, output, frames: int) -> OutputError:
     reason = e.strerror or str(e)
     kept = f"; the {frames} frames written before it are kept" if frames else "; nothing was written"
     csv_file = e.filename is not None and str(e.filename).endswith(".diagnostics.csv")
+    if e.filename is not None and str(e.filename).endswith(".checkpoint.npz"):
+        return OutputError(e.filename, "--checkpoint-every", f"cannot write: {reason}{kept}")
     return OutputError(e.filename if csv_file else output, "output", f"cannot write: {reason}{kept}")
