@@ -1,14 +1,20 @@
 """The `warpsph` command: run a scene, or print its resolved parameters (`info`).
 
-Errors a user can cause print one line (`warpsph: error: ...`) and exit with status 2; an interrupted
-run (Ctrl-C) keeps every frame written so far and exits with status 130.
+Errors a user can cause print one line (`warpsph: error: <file>: <key>: <reason>`) and exit with status
+2, leaving no file behind. A run stopped by SIGINT (Ctrl-C), SIGTERM or SIGHUP keeps every frame written
+so far and exits with status 128 + the signal number (130, 143, 129); the handlers are installed
+before the heavy imports, so a signal in the first second is not lost either (interrupts.py).
 """
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+
+from . import interrupts
 
 DEFAULT_SCENE = "splash_3d"
 """Scene `warpsph run` uses without arguments (shipped inside the package)."""
@@ -32,6 +38,19 @@ def _positive_float(flag):
     return parse
 
 
+def _positive_int(flag):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag}: expected a whole number, got '{text}'") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{flag}: must be >= 1, got '{text}'")
+        return value
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="warpsph", description="SPH fluid simulator on NVIDIA Warp (CPU or CUDA), writing USD animations.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -46,6 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
     run.add_argument("--overwrite", action="store_true", help="replace an existing output file instead of choosing a new name")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    run.add_argument("--checkpoint-every", type=_positive_int("--checkpoint-every"), metavar="K",
+                     help="save <output>.checkpoint.npz after every K frames and at the end (replaced each time)")
+    run.add_argument("--resume", metavar="FILE", help="continue the run saved in checkpoint FILE (same scene): "
+                     "frames go to a new output, numbered on from the checkpoint's frame")
     info = sub.add_parser("info", help="print a scene's resolved parameters and particle counts")
     info.add_argument("scene", nargs="?", help="scene file (.toml)")
     info.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
@@ -69,23 +92,95 @@ def resolve_scene_path(arg: str | None) -> Path:
     return path
 
 
-def choose_output(requested: str | None, scene, *, overwrite: bool) -> Path:
-    """The output path: never silently replaces an existing file (a free numbered name is chosen)."""
-    from .errors import WarpsphError
+@dataclass
+class Outputs:
+    """The USD and diagnostics CSV paths of a run; `created`: the empty files reserved for it, as
+    (path, (st_dev, st_ino))."""
 
+    usd: Path
+    csv: Path | None
+    created: tuple = ()
+
+    def release_unused(self) -> None:
+        """Remove the reserved files that are still the empty placeholders created for this run."""
+        for path, ident in self.created:
+            try:
+                st = os.stat(path)
+                if (st.st_dev, st.st_ino) == ident and st.st_size == 0:
+                    os.unlink(path)
+            except OSError:
+                pass
+
+
+def _output_error(path, reason: str):
+    from .errors import OutputError
+
+    return OutputError(path, "--output", reason)
+
+
+def _create_exclusive(path: Path):
+    """Create `path` empty, atomically, only if no file of that name exists: its (st_dev, st_ino), or None."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except FileExistsError:
+        return None
+    except OSError as e:
+        raise _output_error(path, f"cannot create the file: {e.strerror}") from None
+    st = os.fstat(fd)
+    os.close(fd)
+    return st.st_dev, st.st_ino
+
+
+def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs:
+    """The output USD and its diagnostics CSV, reserved together before anything is built: both names
+    are created empty with O_EXCL, so an existing file is never replaced and two runs started together
+    never share a name. If either exists, the next free pair `name.N` is taken and a line says so.
+    With `overwrite`, the requested names are used as they are (not directories). Stale private files of
+    killed runs of these names are removed first."""
+    from .diagnostics import diagnostics_path
+    from .io.usd import remove_stale_private_files
+
+    if requested is not None and not requested.strip():
+        raise _output_error("''", "the output path is empty")
     text = requested or scene.output.path or f"{Path(scene.path).stem}.{scene.output.format}"
     path = Path(text)
     if path.suffix not in (".usdc", ".usda", ".usd"):
-        raise WarpsphError(f"--output: {text}: the output must end in .usdc, .usda or .usd")
+        raise _output_error(text, "the output must end in .usdc, .usda or .usd")
     if path.is_dir():
-        raise WarpsphError(f"--output: {text}: is a directory")
-    if path.exists() and not overwrite:
-        for k in range(1, 10000):
-            candidate = path.with_name(f"{path.stem}.{k}{path.suffix}")
-            if not candidate.exists():
-                print(f"warpsph: {path} exists; writing {candidate} instead (--overwrite replaces it)", file=sys.stderr)
-                return candidate
-    return path
+        raise _output_error(text, "is a directory")
+    blocker = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
+    if blocker is not None:
+        raise _output_error(text, f"{blocker} is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise _output_error(text, f"cannot create the folder {path.parent}: {e.strerror}") from None
+    remove_stale_private_files(path)
+    want_csv = scene.output.diagnostics
+    if overwrite:
+        csv = diagnostics_path(path) if want_csv else None
+        if csv is not None and csv.is_dir():
+            raise _output_error(csv, "the diagnostics file is a directory")
+        return Outputs(path, csv)
+    for k in range(10000):
+        usd = path if k == 0 else path.with_name(f"{path.stem}.{k}{path.suffix}")
+        csv = diagnostics_path(usd) if want_csv else None
+        if usd.with_name(usd.name + ".clips").exists():
+            continue  # the frames of a killed run's file of this name (or of one being written)
+        usd_id = _create_exclusive(usd)
+        if usd_id is None:
+            continue
+        csv_id = _create_exclusive(csv) if csv is not None else ()
+        if csv_id is None:
+            Outputs(usd, None, ((usd, usd_id),)).release_unused()
+            continue
+        if k:
+            first = [path] + ([diagnostics_path(path)] if csv is not None else [])
+            taken = " and ".join(str(p) for p in first if p.exists()) or str(path)
+            print(f"warpsph: {taken} exists; writing {usd}" + (f" and {csv}" if csv is not None else "")
+                  + " instead (--overwrite replaces it)", file=sys.stderr)
+        return Outputs(usd, csv, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()))
+    raise _output_error(text, "no free name: name.1 to name.9999 exist")
 
 
 def _load(args):
@@ -104,10 +199,12 @@ def cmd_info(args) -> int:
 
     scene = _load(args)
     builder = ModelBuilder(scene)
+    estimate = builder.check_size()
     fluid, _ = builder.fluid_positions()
     boundary, _, _, groups = builder.boundary_particles()
     print(f"scene: {scene.path}")
     print(_format_dict(scene.to_dict()))
+    print(f"estimate: {estimate.text()}")
     print(f"fluid particles: {len(fluid)}")
     print(f"boundary particles: {len(boundary)}" + "".join(f"\n  {g.name}: {g.stop - g.start}" for g in groups))
     return 0
@@ -129,10 +226,19 @@ def _format_dict(d: dict, prefix: str = "") -> str:
 
 def cmd_run(args) -> int:
     scene = _load(args)
-    output = choose_output(args.output, scene, overwrite=args.overwrite)
+    outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite)
+    try:
+        return _run(args, scene, outputs.usd)
+    finally:
+        outputs.release_unused()  # a run that failed before its first frame leaves no file
+
+
+def _run(args, scene, output: Path) -> int:
     from .simulation import Simulation
 
     sim = Simulation(scene, device=args.device, graph=args.graph)
+    if args.resume:
+        sim.load_checkpoint(args.resume)
     end = scene.simulation.end_time
     bar = None
     progress = None
@@ -141,29 +247,37 @@ def cmd_run(args) -> int:
 
         bar = tqdm(total=end, unit="sim s", bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}{postfix}]",
                    file=sys.stderr, dynamic_ncols=True)
-        last = [0.0]
+        last = [sim.time]
+        bar.update(sim.time)
 
         def progress(s):
             if s.step_count % 5 == 0 or s.time >= end:
                 bar.update(s.time - last[0])
                 last[0] = s.time
                 rate = s.step_count / max(bar.format_dict["elapsed"], 1e-9)
-                bar.set_postfix_str(f"{s.model.fluid_count} particles, {rate:.1f} steps/s", refresh=False)
+                removed = f" ({s.removed_count} removed)" if s.removed_count else ""
+                bar.set_postfix_str(f"{s.model.fluid_count} particles{removed}, {rate:.1f} steps/s", refresh=False)
 
     try:
-        summary = sim.run(output=output, progress=progress)
+        summary = sim.run(output=output, progress=progress, checkpoint_every=args.checkpoint_every)
     finally:
         if bar is not None:
             bar.close()
+    if summary.interrupted and args.quiet:
+        print(f"warpsph: interrupted by {interrupts.signal_name(summary.signal)}: wrote {summary.frames} frames to "
+              f"{summary.output}" + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else ""),
+              file=sys.stderr)
     if not args.quiet:
-        status = "interrupted" if summary.interrupted else "done"
+        status = f"interrupted by {interrupts.signal_name(summary.signal)}" if summary.interrupted else "done"
         print(f"warpsph: {status}: {summary.steps} steps, {summary.simulated_time:.4g} s simulated in {summary.wall_seconds:.1f} s wall "
               f"({summary.wall_seconds / max(summary.simulated_time, 1e-12):.2f} s per simulated s), "
               f"mean solver iterations {summary.mean_pressure_iterations:.1f} (divergence {summary.mean_divergence_iterations:.1f}), "
-              f"max density error {100 * summary.max_density_error:.2f} % on {sim.device}, {_graph_summary(sim.solver, summary.steps)}\n"
+              f"max density error {100 * summary.max_density_error:.2f} % on {sim.device}, {_graph_summary(sim.solver, summary.steps)}"
+              + (f", {summary.removed} particles removed for leaving the domain" if summary.removed else "") + "\n"
               f"warpsph: wrote {summary.frames} frames to {summary.output}"
-              + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else ""))
-    return 130 if summary.interrupted else 0
+              + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else "")
+              + (f"; checkpoint {summary.checkpoint_path}" if summary.checkpoints else ""))
+    return 128 + summary.signal if summary.interrupted else 0
 
 
 def _graph_summary(solver, steps: int) -> str:
@@ -180,24 +294,46 @@ def cmd_scenes(args) -> int:
     return 0
 
 
+def _import_runtime() -> None:
+    """Load Warp, USD and the simulation modules up front (inside `interrupts.held()`: pxr's module
+    set-up would catch a Ctrl-C raised in it) and start Warp quietly."""
+    import tqdm  # noqa: F401
+
+    import warp as wp
+
+    from . import simulation, warp_runtime  # noqa: F401
+    from .io import usd  # noqa: F401
+
+    wp.config.log_level = wp.LOG_WARNING  # no banner or module-load lines on stdout
+    warp_runtime.init()
+
+
 def main(argv=None) -> int:
+    previous = interrupts.install()  # before anything heavy is imported
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as e:  # also SIGTERM, SIGHUP (interrupts.Interrupted)
+        print(f"warpsph: interrupted by {interrupts.signal_name(getattr(e, 'signum', 2))}", file=sys.stderr)
+        return interrupts.exit_status(e)
+    finally:
+        interrupts.restore(previous)
+
+
+def _main(argv) -> int:
     from .errors import WarpsphError
 
+    with interrupts.held():
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as e:  # argparse: usage errors (2), --help (0)
+            return int(e.code or 0)
+        if args.command in ("run", "info"):
+            _import_runtime()
     try:
-        args = build_parser().parse_args(argv)
-    except SystemExit as e:  # argparse: usage errors (2), --help (0)
-        return int(e.code or 0)
-    try:
-        import warp as wp
-
-        wp.config.log_level = wp.LOG_WARNING  # no banner or module-load lines on stdout
         return {"run": cmd_run, "info": cmd_info, "scenes": cmd_scenes}[args.command](args)
     except WarpsphError as e:
         print(f"warpsph: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("warpsph: interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":

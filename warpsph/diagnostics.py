@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 
 import numpy as np
@@ -12,13 +13,16 @@ COLUMNS = (
     "angular_momentum_orbital_x", "angular_momentum_orbital_y", "angular_momentum_orbital_z",
     "angular_momentum_spin_x", "angular_momentum_spin_y", "angular_momentum_spin_z",
     "max_density_error", "mean_density_error", "max_expansion_error", "mean_pressure_iterations", "mean_divergence_iterations",
+    "fluid_particles", "removed_particles", "removed_mass",
 )
-"""Columns of the diagnostics CSV. Energies [J] (spin: 1/2 m Theta |omega|^2 summed, micropolar only), momenta [kg m/s], angular momenta [kg m^2/s] (orbital:
-about the centre of mass, from positions unwrapped across periodic boundaries), enstrophy
-sum_i V_i |<curl v>_i|^2 [m^3/s^2] (m^2/s^2 per unit depth in 2D), density errors as fractions of rho0:
-max/mean_density_error count compression only, max(rho_i - rho0, 0) / rho0 (what the pressure solve
-removes; free-surface particles have a cut kernel support and a low density sum), max_expansion_error is
-the largest max(rho0 - rho_i, 0) / rho0 (meaningful in confined flows, which have no free surface)."""
+"""Columns of the diagnostics CSV. Energies [J] (spin: 1/2 m Theta |omega|^2 summed, micropolar only), momenta
+[kg m/s], angular momenta [kg m^2/s] (orbital: about the centre of mass, from positions unwrapped across
+periodic boundaries), enstrophy sum_i V_i |<curl v>_i|^2 [m^3/s^2] (m^2/s^2 per unit depth in 2D), density
+errors as fractions of rho0: max/mean_density_error count compression only, max(rho_i - rho0, 0) / rho0 (what
+the pressure solve removes; free-surface particles have a cut kernel support and a low density sum),
+max_expansion_error is the largest max(rho0 - rho_i, 0) / rho0 (meaningful in confined flows, which have no
+free surface); fluid_particles: particles simulated, removed_particles: removed so far for leaving the
+domain, removed_mass their mass [kg] (fluid_particles + removed_particles is the initial count)."""
 
 
 def frame_diagnostics(*, mass: float, rest_density: float, position, velocity, density, curl, angular_velocity=None,
@@ -64,20 +68,51 @@ def flatten(row: dict) -> dict:
     return out
 
 
+def diagnostics_path(output) -> Path:
+    """The diagnostics CSV beside a USD output: <output stem>.diagnostics.csv."""
+    return Path(output).with_suffix(".diagnostics.csv")
+
+
 class DiagnosticsWriter:
-    """CSV beside the USD output, one row per frame, flushed every frame (an interrupted run keeps its rows)."""
+    """CSV beside the USD output, one row per frame, written through to the file every frame (an
+    interrupted run keeps its rows). A row that cannot be written whole (a full disk) is cut off again,
+    and `drop_last()` removes the last row (its frame's USD sample failed), so the file always ends
+    with a complete row."""
 
     def __init__(self, path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=COLUMNS, extrasaction="ignore")
-        self._writer.writeheader()
-        self._file.flush()
+        self._file = open(self.path, "wb", buffering=0)  # not a text file: a failed write leaves no buffer behind
+        self._last_start = None  # offset of the last row
+        self._append(",".join(COLUMNS) + "\r\n")
+
+    def _append(self, text: str) -> int:
+        start = self._file.tell()
+        data = text.encode()
+        try:
+            done = 0
+            while done < len(data):
+                done += self._file.write(data[done:])
+        except OSError:
+            self._file.truncate(start)
+            self._file.seek(start)
+            raise
+        return start
 
     def write(self, row: dict) -> None:
-        self._writer.writerow(flatten(row))
-        self._file.flush()
+        buf = io.StringIO()
+        csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore").writerow(flatten(row))
+        try:
+            self._last_start = self._append(buf.getvalue())
+        except OSError as e:  # name the file (a failed write does not)
+            raise OSError(e.errno, e.strerror, str(self.path)) from None
+
+    def drop_last(self) -> None:
+        """Remove the row written last (once; the header stays)."""
+        if self._last_start is not None:
+            self._file.truncate(self._last_start)
+            self._file.seek(self._last_start)
+            self._last_start = None
 
     def close(self) -> None:
         if not self._file.closed:

@@ -1,10 +1,9 @@
 """Simulation: builds Model, State and Solver from a Scene, steps it, writes frames and diagnostics."""
 from __future__ import annotations
 
-import contextlib
 import math
+import os
 import signal
-import threading
 import time as _time
 import warnings
 from dataclasses import dataclass, field
@@ -13,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .diagnostics import DiagnosticsWriter, frame_diagnostics
-from .errors import SimulationError, WarpsphError
+from . import interrupts
+from .diagnostics import DiagnosticsWriter, diagnostics_path, frame_diagnostics
+from .errors import OutputError, SimulationError, WarpsphError
 from .forces import VORTICITY_METHODS
 from .forces.viscosity import ForceViscosity
 from .shifting import ParticleShifting
@@ -25,26 +25,10 @@ from .solvers import SOLVERS
 from .solvers.base import GRAPH_MODES
 from .sph import curl_velocity_kernel
 from .timers import PhaseTimers
+from . import warp_runtime
 
 
-@contextlib.contextmanager
-def _interrupt_deferred():
-    """Hold Ctrl-C (SIGINT) until the block ends, so a frame is written whole: its USD sample and its
-    diagnostics row together, or neither. Only the main thread can take signals; elsewhere a no-op."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)  # None: set outside Python
-    if caught:  # deliver it now as the previous handler would have (SIG_IGN: dropped)
-        if callable(previous):
-            previous(signal.SIGINT, None)
-        elif previous in (signal.SIG_DFL, None):
-            raise KeyboardInterrupt
+_interrupt_deferred = interrupts.deferred  # a frame is written whole (interrupts.py)
 
 
 @dataclass
@@ -61,6 +45,10 @@ class RunSummary:
     output: str | None = None
     diagnostics_path: str | None = None
     interrupted: bool = False
+    signal: int = 0  # the signal that interrupted the run (signal.SIGINT for Ctrl-C), 0 if none
+    checkpoint_path: str | None = None
+    removed: int = 0  # particles removed for leaving the domain
+    checkpoints: int = 0
     phase_seconds: dict = field(default_factory=dict)
 
 
@@ -77,7 +65,7 @@ class Simulation:
     """
 
     def __init__(self, scene, device: str = "cpu", *, profile: bool = False, graph: str = "auto"):
-        wp.init()
+        warp_runtime.init()
         try:
             self.device = str(wp.get_device(device))
         except Exception as e:  # warp raises plain RuntimeError/ValueError for unknown devices
@@ -94,6 +82,32 @@ class Simulation:
         self.model, self.state = ModelBuilder(scene, self.device).finalize()
         if self.model.fluid_count == 0:
             raise WarpsphError(f"{scene.path}: fluid_blocks: the scene holds no fluid particles")
+        self._graph = graph
+        self._build_solver()
+        self.time = 0.0
+        self.step_count = 0
+        self.frame_diagnostics: list[dict] = []
+        self.removed_count = 0  # particles removed for leaving the domain (`remove_outside`)
+        self._iterations = [0, 0, 0]  # steps, pressure iterations, divergence iterations since the last frame
+        self._edits = 0  # position or order changes besides steps (set_fluid_numpy, reorder, checkpoint load)
+        self._lists_built_at = None  # (step_count, _edits) when refresh_fields built the solver's lists
+        dom, ext = scene.domain, np.asarray(scene.domain.max) - np.asarray(scene.domain.min)
+        margin = dom.removal_margin * float(ext[:self.model.dimension].max())
+        keep = [not dom.periodic[a] and a < self.model.dimension for a in range(3)]
+        self._removal_lo = np.where(keep, np.asarray(dom.min) - margin, -np.inf)
+        self._removal_hi = np.where(keep, np.asarray(dom.max) + margin, np.inf)
+        # speeds a particle can reach by falling through the domain and its margin, plus the fastest start and
+        # wall; a leaving particle three times faster than that was thrown out by a blow-up
+        fall = math.sqrt(2.0 * float(np.linalg.norm(self.config.gravity)) * (float(ext.max()) + 2.0 * margin))
+        start = float(np.linalg.norm(self.state.velocity.numpy(), axis=1).max())
+        walls = max([float(np.linalg.norm(w.velocity)) for w in scene.walls] +
+                    [float(np.linalg.norm(o.linear_velocity)) + float(np.linalg.norm(o.angular_velocity)) * float(ext.max())
+                     for o in scene.obstacles] + [0.0])
+        self._removal_speed = 3.0 * (fall + start + walls)
+
+    def _build_solver(self) -> None:
+        """Force plug-ins and the solver for the current model and state (again after `remove_outside`)."""
+        scene, graph = self.scene, self._graph
         fluid = scene.fluid
         forces = []
         self.vorticity = None
@@ -115,13 +129,50 @@ class Simulation:
         self.solver = SOLVERS[scene.solver.name](self.model, self.state, options=scene.solver.options, forces=forces,
                                                  config=self.config, timers=self.timers, graph=graph,
                                                  shifting=ParticleShifting(fluid.shifting, compression_threshold=1.05) if fluid.shifting > 0.0 else None)
-        self.time = 0.0
-        self.step_count = 0
-        self.frame_diagnostics: list[dict] = []
         self._curl = wp.zeros(self.model.fluid_count, dtype=wp.vec3, device=self.device)
-        self._iterations = [0, 0, 0]  # steps, pressure iterations, divergence iterations since the last frame
-        self._edits = 0  # position or order changes besides steps (set_fluid_numpy, reorder, checkpoint load)
-        self._lists_built_at = None  # (step_count, _edits) when refresh_fields built the solver's lists
+
+    def remove_outside(self) -> int:
+        """Remove the particles farther outside the domain box than domain.removal_margin (non-periodic axes;
+        domain.outside = "remove"; a leaving particle far faster than gravity and the walls allow is a blow-up):
+        every state array is compacted to the particles kept (their order kept) and the solver rebuilt on them,
+        so removed particles cost nothing. Returns how many were removed (also added to `removed_count`)."""
+        if self.scene.domain.outside != "remove":
+            return 0
+        x = self.state.position.numpy()
+        out = np.any((x < self._removal_lo) | (x > self._removal_hi), axis=1)
+        removed = int(out.sum())
+        if removed:
+            speed = float(np.linalg.norm(self.state.velocity.numpy()[out], axis=1).max())
+            if not speed <= self._removal_speed:  # (NaN too) a blow-up, not spray
+                raise SimulationError(f"{removed} particle(s) left the domain at up to {speed:.3g} m/s, far above the "
+                                      f"{self._removal_speed / 3:.3g} m/s that gravity and the walls can give; the run "
+                                      f"blew up (try a smaller dt_max or cfl)", step=self.step_count, time=self.time)
+            self._resize(np.flatnonzero(~out))
+            self.removed_count += removed
+        return removed
+
+    def _resize(self, keep: np.ndarray) -> None:
+        """Keep the particles at indices `keep` (live order) of every state field; rebuild the solver."""
+        from .model import State
+
+        if len(keep) == 0:
+            raise SimulationError("every fluid particle left the domain", step=self.step_count, time=self.time)
+        values = {name: arr.numpy()[keep] for name, arr in self.state.fields.items()}
+        dtypes = {name: arr.dtype for name, arr in self.state.fields.items()}
+        dt, history = self.solver.dt, self.solver.solve_history()
+        counters = {k: getattr(self.solver, k) for k in ("graph_captures", "graph_overflows", "graph_replays")}
+        self.model.fluid_count = len(keep)
+        self.state = State(self.device)
+        for name in ("position", "velocity", "density", "pressure", "particle_id"):
+            self.state.add_field(name, wp.array(values[name], dtype=dtypes[name], device=self.device))
+        self._build_solver()  # plug-ins and solver register their own fields again, sized to the new count
+        for name, arr in self.state.fields.items():
+            if name in values:
+                arr.assign(wp.array(values[name], dtype=dtypes[name], device=self.device))
+        self.solver.restore_history(dt, history)
+        for k, v in counters.items():  # the run's totals, across rebuilds
+            setattr(self.solver, k, v)
+        self._edits += 1
 
     # --- stepping -----------------------------------------------------------------------------
     def step(self, *, dt_limit: float = math.inf):
@@ -211,18 +262,19 @@ class Simulation:
             cur[order] = a
             field_.assign(wp.array(cur.astype(np.float32), dtype=wp.vec3, device=self.device))
 
-    def save_checkpoint(self, path):
-        """Save every state field (in id order) and the clock to a .npz; `load_checkpoint` resumes it."""
+    def save_checkpoint(self, path, *, frame: int | None = None, fps: float | None = None):
+        """Save every state field (in the live order), the clock and the solver history to a .npz;
+        `load_checkpoint` resumes it bit for bit (io/checkpoint.py)."""
         from .io.checkpoint import save_checkpoint
 
-        return save_checkpoint(self, path)
+        return save_checkpoint(self, path, frame=frame, fps=fps)
 
-    def load_checkpoint(self, path) -> None:
-        """Resume from a checkpoint of the same scene written by `save_checkpoint`."""
+    def load_checkpoint(self, path) -> dict:
+        """Resume from a checkpoint of the same scene written by `save_checkpoint`; returns its metadata."""
         from .io.checkpoint import load_checkpoint
 
         self._edits += 1
-        load_checkpoint(self, path)
+        meta = load_checkpoint(self, path)
         self._edits += 1
         self._unwrap_last = None
 
@@ -245,6 +297,7 @@ class Simulation:
         unwrapped = unwrapped + d
         self._unwrap_last = (x.copy(), unwrapped)
         return unwrapped
+        return meta
 
     def diagnostics(self) -> dict:
         """Diagnostics of the current state (docs/methods.md), refreshed at the current positions."""
@@ -256,34 +309,41 @@ class Simulation:
                               position=self._unwrap(f["position"]), velocity=f["velocity"], density=f["density"], curl=f["vorticity"],
                               angular_velocity=f.get("angular_velocity"), microinertia=theta)
         steps = max(self._iterations[0], 1)
-        d.update(time=self.time, steps=self.step_count, dt=self.solver.dt,
+        d.update(time=self.time, steps=self.step_count, dt=self.solver.dt, fluid_particles=self.model.fluid_count,
+                 removed_particles=self.removed_count, removed_mass=self.removed_count * self.model.particle_mass,
                  mean_pressure_iterations=self._iterations[1] / steps, mean_divergence_iterations=self._iterations[2] / steps)
         return d, f
 
     # --- running ------------------------------------------------------------------------------
     def run(self, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
-            progress=None, diagnostics: bool | None = None) -> RunSummary:
+            progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
+            checkpoint=None) -> RunSummary:
         """Integrate to end_time [s] (scene default), writing a frame every 1/fps s to `output` (.usdc/.usda;
-        None: no file) and diagnostics CSV beside it. `progress(sim)` is called after every step."""
+        None: no file; an existing file there is replaced) and the diagnostics CSV beside it. `progress(sim)`
+        is called after every step. Ctrl-C (KeyboardInterrupt) ends the run with `interrupted` set and
+        every frame so far kept. An output that cannot be written raises OutputError after closing the
+        files: every frame before the failure stays readable, with as many CSV rows; a run that wrote
+        no frame leaves no file.
+        checkpoint_every K: after every K-th frame and the last one save a checkpoint to `checkpoint`
+        (default <output>.checkpoint.npz), replaced each time; frames are numbered round(time * fps),
+        so a run resumed from a checkpoint continues the numbers."""
         end = float(end_time if end_time is not None else self.config.end_time)
         fps = float(fps if fps is not None else self.config.fps)
-        writer = diag_writer = None
         summary = RunSummary(output=str(output) if output else None)
-        if output is not None:
-            from .io.usd import UsdWriter
-
-            writer = UsdWriter(output, fps=fps, dimension=self.model.dimension, fluid_name=self.scene.fluid.name,
-                               particle_radius=self.model.particle_radius, ascii=ascii)
-            self._write_walls(writer)
-            want_diag = self.scene.output.diagnostics if diagnostics is None else diagnostics
-            if want_diag:
-                diag_path = Path(output).with_suffix(".diagnostics.csv")
-                diag_writer = DiagnosticsWriter(diag_path)
-                summary.diagnostics_path = str(diag_path)
+        if checkpoint_every is not None:  # checked before any file is created
+            if int(checkpoint_every) != checkpoint_every or checkpoint_every < 1:
+                raise WarpsphError(f"--checkpoint-every: expected a whole number of frames >= 1, got {checkpoint_every!r}")
+            if checkpoint is None and output is None:
+                raise WarpsphError("--checkpoint-every: needs an output (the checkpoint is written beside it)")
+            checkpoint = Path(checkpoint) if checkpoint is not None else Path(output).with_suffix(".checkpoint.npz")
+            summary.checkpoint_path = str(checkpoint)
+        writer, diag_writer = self._open_outputs(output, fps, ascii, diagnostics, summary)
         wall0 = _time.perf_counter()
         frame = int(round(self.time * fps))
+        first_frame = frame
         total_p = total_d = 0
         steps_start = self.step_count
+        failure = None
         try:
             self._emit_frame(frame, writer, diag_writer, summary)
             while self.time < end - 1e-9 * max(end, 1.0):
@@ -295,21 +355,86 @@ class Simulation:
                     if progress is not None:
                         progress(self)
                 frame += 1
+                self.remove_outside()
                 self._emit_frame(frame, writer, diag_writer, summary)
-        except KeyboardInterrupt:
+                last = not self.time < end - 1e-9 * max(end, 1.0)
+                if checkpoint_every is not None and ((frame - first_frame) % checkpoint_every == 0 or last):
+                    with self.timers.phase("output"), _interrupt_deferred():
+                        self.save_checkpoint(checkpoint, frame=frame, fps=fps)
+                        summary.checkpoints += 1
+        except KeyboardInterrupt as e:
             summary.interrupted = True
+            summary.signal = getattr(e, "signum", signal.SIGINT)
+        except OSError as e:
+            failure = e
         finally:
-            if writer is not None:
-                writer.close()
-            if diag_writer is not None:
-                diag_writer.close()
+            closing = self._close_outputs(writer, diag_writer, summary)
+            failure = failure or closing
+            summary.removed = self.removed_count
             summary.steps = self.step_count - steps_start
             summary.simulated_time = self.time
             summary.wall_seconds = _time.perf_counter() - wall0
             summary.mean_pressure_iterations = total_p / max(summary.steps, 1)
             summary.mean_divergence_iterations = total_d / max(summary.steps, 1)
             summary.phase_seconds = dict(self.timers.seconds)
+        if failure is not None:
+            raise _output_error(failure, output, summary.frames) from None
         return summary
+
+    def _open_outputs(self, output, fps: float, ascii, diagnostics, summary: RunSummary):
+        """(UsdWriter, DiagnosticsWriter) for `output`, either None; the CSV is created first (it fails
+        fast on a directory in the way); a failure removes whatever was created and raises OutputError."""
+        if output is None:
+            return None, None
+        from .io.usd import UsdWriter
+
+        want_diag = self.scene.output.diagnostics if diagnostics is None else diagnostics
+        diag_path = diagnostics_path(output)
+        writer = diag_writer = None
+        try:
+            if want_diag:
+                diag_writer = DiagnosticsWriter(diag_path)
+                summary.diagnostics_path = str(diag_path)
+            writer = UsdWriter(output, fps=fps, dimension=self.model.dimension, fluid_name=self.scene.fluid.name,
+                               particle_radius=self.model.particle_radius, ascii=ascii)
+            self._write_walls(writer)
+        except BaseException as e:
+            self._discard_outputs(writer, diag_writer, output)
+            if isinstance(e, OSError):
+                raise _output_error(e, output, 0) from None
+            raise
+        return writer, diag_writer
+
+    def _close_outputs(self, writer, diag_writer, summary: RunSummary) -> OSError | None:
+        """Close both files (a signal during the close is held, then ends the run as interrupted); a
+        run that wrote no frame removes them. Returns the OSError of a close that failed, else None."""
+        try:
+            with _interrupt_deferred():
+                if summary.frames == 0 and summary.output:
+                    self._discard_outputs(writer, diag_writer, summary.output)
+                    return
+                try:
+                    if writer is not None:
+                        writer.close()  # .usdc: the merge of the chunks; on failure the file reads them
+                finally:
+                    if diag_writer is not None:
+                        diag_writer.close()
+        except KeyboardInterrupt as e:
+            summary.interrupted = True
+            summary.signal = summary.signal or getattr(e, "signum", signal.SIGINT)
+        except OSError as e:  # e.g. no room for the merge: every frame stays readable through the clips
+            return e
+        return None
+
+    @staticmethod
+    def _discard_outputs(writer, diag_writer, output) -> None:
+        """Close and remove the files a run created (it wrote no frame)."""
+        if diag_writer is not None:
+            diag_writer.close()
+            _remove(diag_writer.path)
+        if writer is not None:
+            writer.discard()  # nothing to save: the file, its clips folder and the private files go
+            _remove(output)
 
     def _write_walls(self, writer) -> None:
         for g in self.model.boundary_groups:
@@ -320,6 +445,16 @@ class Simulation:
         if self.scene.output.boundary_particles and self.model.boundary_count:
             writer.add_boundary_points("particles", self.model.boundary_position.numpy(), 2.0 * self.model.particle_radius)
 
+    def _write_usd_frame(self, writer, frame: int, f: dict) -> None:
+        for g in self.model.boundary_groups:
+            if g.moving:
+                writer.set_obstacle_transform(g.name, frame, g.transform(self.time))
+        primvars = {"density": f["density"], "pressure": f["pressure"], "vorticity": f["vorticity"],
+                    "vorticityMagnitude": np.linalg.norm(f["vorticity"], axis=1)}
+        if "angular_velocity" in f:
+            primvars["angularVelocity"] = f["angular_velocity"]
+        writer.write_frame(frame, positions=f["position"], velocities=f["velocity"], ids=f["id"], primvars=primvars)
+
     def _emit_frame(self, frame: int, writer, diag_writer, summary: RunSummary) -> None:
         with self.timers.phase("output"), _interrupt_deferred():
             d, f = self.diagnostics()
@@ -327,19 +462,34 @@ class Simulation:
             d["frame"] = frame
             self.frame_diagnostics.append(d)
             summary.max_density_error = max(summary.max_density_error, d["max_density_error"])
-            if writer is not None:
-                for g in self.model.boundary_groups:
-                    if g.moving:
-                        writer.set_obstacle_transform(g.name, frame, g.transform(self.time))
-                primvars = {"density": f["density"], "pressure": f["pressure"], "vorticity": f["vorticity"],
-                            "vorticityMagnitude": np.linalg.norm(f["vorticity"], axis=1)}
-                if "angular_velocity" in f:
-                    primvars["angularVelocity"] = f["angular_velocity"]
-                writer.write_frame(frame, positions=f["position"], velocities=f["velocity"], ids=f["id"], primvars=primvars)
-                summary.frames += 1
             if diag_writer is not None:
                 diag_writer.write(d)
+            if writer is not None:
+                try:
+                    self._write_usd_frame(writer, frame, f)
+                except OSError:
+                    if diag_writer is not None:
+                        diag_writer.drop_last()  # the CSV keeps one row per frame in the USD
+                    raise
+                summary.frames += 1
         if d["max_density_error"] > self.config.max_density_error_abort and self.step_count > 0:
             raise SimulationError(f"max density error {100 * d['max_density_error']:.1f} % exceeds "
                                   f"simulation.max_density_error_abort = {100 * self.config.max_density_error_abort:.1f} %; "
                                   f"the run blew up (try a smaller dt_max or cfl)", step=self.step_count, time=self.time)
+
+
+def _remove(path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def _output_error(e: OSError, output, frames: int) -> OutputError:
+    """A one-line OutputError for an OSError of the writers: the file, 'output', the reason and what was kept."""
+    reason = e.strerror or str(e)
+    kept = f"; the {frames} frames written before it are kept" if frames else "; nothing was written"
+    csv_file = e.filename is not None and str(e.filename).endswith(".diagnostics.csv")
+    if e.filename is not None and str(e.filename).endswith(".checkpoint.npz"):
+        return OutputError(e.filename, "--checkpoint-every", f"cannot write: {reason}{kept}")
+    return OutputError(e.filename if csv_file else output, "output", f"cannot write: {reason}{kept}")

@@ -20,36 +20,78 @@ of contents that was already overwritten: a corrupt file.  Text (``.usda``)
 saves and ``SdfLayer.Export`` do write a sibling temp file and rename it, but
 they rewrite the whole layer every time.
 
+Saving one growing crate layer every frame is also not linear: each save
+rewrites every time-sampled attribute's list of sample times and value
+offsets (16 bytes per frame and attribute) and leaves the previous lists
+behind as garbage (4,000 frames of 1,000 particles made a 796 MB file whose
+compacted copy was 184 MB), and the open layer's memory grows with them.  A
+saved crate layer releases the values it holds (they are read back from the
+file), and a layer saved only every K frames leaves K times less garbage.
 So:
 
-* ``.usdc``: the layer lives in a private working file
-  (``<path>.tmp-<pid>-<n>.work.usdc``) that Sdf saves incrementally (cheap: it
-  only appends the new frame and rewrites the small structural sections).
-  After each save the writer brings one of two private mirror files
-  (``...a``, ``...b``) up to date with the working file, copying only the
-  bytes the save may have touched (the header and everything from the old
-  start of the structural sections on, read from the crate table of contents),
-  then publishes that mirror with ``os.link`` + ``os.replace``.  The other
-  mirror is the previously published inode, still linked under its private
-  name, and is the one updated next time, so the inode ``path`` names is never
-  written while ``path`` names it.  Per-frame cost is O(frame) instead of
-  O(file).  If hard links are not available, or the working file was
-  rewritten wholesale, the writer falls back to a full copy + ``os.replace``.
-  :meth:`UsdWriter.close` saves once more, renames the working file to
-  ``path`` and removes the mirrors.
+* ``.usdc``: during the run the frames go into *chunks*, small crate layers
+  of the time samples of K consecutive frames (fluid and moving obstacles).
+  The current chunk is saved every frame; a full one is compacted once
+  (``SdfLayer.Export``, temp file + rename) and never written again.  ``path``
+  is then a small *main* layer: it sublayers a *static* layer (prims, walls,
+  obstacle meshes, no time samples) and reads every time-sampled value from
+  the chunks through USD value clips (``clips`` metadata on ``/World``), with
+  a ``times`` mapping that ends at the last published frame, so a chunk
+  saved just ahead of the main layer shows no extra frame.  The static and
+  current-chunk layers are saved incrementally to private working files and
+  published by :class:`_CratePublisher` (the main layer, a few hundred bytes
+  per chunk, is exported whole, temp file + rename): it brings one of two mirror
+  files up to date, copying only the bytes the save may have touched (the
+  header and everything from the old start of the structural sections on,
+  read from the crate table of contents), and publishes it with ``os.link`` +
+  ``os.replace``; the other mirror is the previously published inode, so no
+  inode is written while a published name points at it.  K = bytes per frame
+  / (16 bytes x attributes), so a chunk save's list overhead stays below one
+  frame's data, at most 64 MB / bytes per frame, at least sqrt(frames) (the
+  main layer lists every chunk), within [32, 2000].  :meth:`UsdWriter.close` merges the chunks
+  into one crate layer, saved every ``10 x 16 bytes x attributes x frames /
+  bytes per frame`` frames (so its garbage stays near 10 % and its memory
+  flat), renames it onto ``path`` (a plain layer with ordinary time samples,
+  as every USD reader expects) and removes the folder ``<path>.clips/`` that
+  held the private files.  Disk use and memory are linear in the frames,
+  the total write cost about twice the data (chunks, then the merge).
+  Clips rather than periodic ``SdfLayer.Export`` compaction of one layer:
+  the lists' garbage per frame grows with the frame count, so a compaction
+  (a rewrite of the whole file) would be needed every few hundred frames,
+  quadratic in total, and the layer would still grow in memory.
 * ``.usda``: the layer is in memory and is exported each frame to
   ``<path>.tmp-<pid>-<n>.usda`` and renamed onto ``path``.  Text is
   inherently O(file) per save (the whole layer is re-serialised).
 
-A SIGKILL leaves the private ``<path>.tmp-*`` files behind; ``path`` itself is
-always complete.  Durability against power loss (fsync) is not attempted.
+A SIGKILL leaves ``path`` complete: for ``.usdc`` it is the main layer and
+reads its frames from the chunks in ``<path>.clips/`` (USD resolves value clips in every
+``Usd.Stage`` reader: usdview, Houdini, Omniverse; keep the folder beside the
+file, or make a standalone copy with ``usdcat --flatten``).  Durability
+against power loss (fsync) is not attempted.
+
+Private files and failures
+--------------------------
+Every private file carries ``tmp-<pid>-<n>`` in its name: ``<path>.tmp-<pid>-<n>.*`` beside the
+output (the ``.usda`` export, the main layer's export), and ``<name>.tmp-<pid>-<n>.*`` in
+``<path>.clips/`` (working files, mirrors, a full chunk's export, the merge).  The published
+``static.usdc`` and ``chunk-NNNNN.usdc`` carry none.  :func:`remove_stale_private_files` removes the
+private files of dead processes, and a clips folder only when no file refers to it.  Before every
+save the writer checks the free space (USD crashes with SIGSEGV on a full disk), keeping room for
+the merge at close, which writes a full copy of the frames while the chunks are still on disk; a
+save that fails, or finds too little room, raises ``OSError`` and leaves ``path`` as last
+published (every frame before it readable; for ``.usdc`` through ``<path>.clips/``, which then
+keeps only its published files).
 """
 
 from __future__ import annotations
 
+import errno
+import glob
 import itertools
+import math
 import os
 import pathlib
+import re
 import shutil
 import struct
 import time
@@ -68,6 +110,13 @@ _CRATE_IDENT = b"PXR-USDC"
 _CRATE_BOOTSTRAP_SIZE = 88  # sizeof(Usd_CrateFile::_BootStrap)
 _COPY_CHUNK = 8 << 20
 _SLOW_TEXT_SAVE_S = 1.0
+_SPACE_MARGIN = 256 << 10  # bytes kept free beyond a save's estimate
+_MERGE_SPACE_FACTOR = 1.2  # the merge at close writes a full copy of the frames (and up to ~10 % garbage)
+_CHUNK_FRAMES = (32, 2000)  # bounds of the frames per chunk
+_CHUNK_BYTES = 64 << 20  # and of its data: the current chunk is on disk three times (working file, two mirrors)
+_SAMPLE_LIST_BYTES = 16  # per frame and time-sampled attribute in a crate save: time + value offset
+_MERGE_GARBAGE_SHARE = 0.1  # the merge at close saves often enough to keep its garbage near this share
+_PUBLISHED_CLIP = re.compile(r"(static|chunk-\d+)\.usdc\Z")  # the files in <path>.clips/ a main layer reads
 _seq = itertools.count()
 
 
@@ -123,6 +172,92 @@ def _silent_unlink(p):
         pass
     except OSError:
         pass
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. another user's process
+        return True
+    return True
+
+
+def _stale(entry: str, pattern) -> bool:
+    """`entry` is a private file (its name matches `pattern`, group 'pid') of a process that no longer runs."""
+    m = pattern.match(entry)
+    return bool(m) and int(m.group("pid")) != os.getpid() and not _pid_alive(int(m.group("pid")))
+
+
+def _refers_to_clips(main, clips) -> bool:
+    """Whether the USD file `main` is a main layer that reads its frames from the folder `clips`."""
+    try:
+        if os.path.getsize(main) == 0:
+            return False  # a name reserved for a run that never published
+        layer = Sdf.Layer.OpenAsAnonymous(str(main), metadataOnly=True)
+    except Exception:
+        return False
+    if layer is None:
+        return False
+    return any(p.startswith(f"./{clips.name}/") for p in layer.subLayerPaths)
+
+
+def remove_stale_private_files(path) -> list:
+    """Remove the private files (``<name>.tmp-<pid>-<n>.*``) that writers of ``path``, or of its numbered
+    siblings ``<stem>.<k><suffix>``, left behind when they were killed: those whose process no longer
+    runs. In their ``<name>.clips/`` folders the same goes for the private files (working files,
+    mirrors); the folder itself is kept while a file refers to it (a killed run's file reads its
+    frames from there: ``static.usdc``, ``chunk-NNNNN.usdc``), and removed with everything in it when
+    no file does and no running writer has files in it. Returns the removed paths."""
+    path = pathlib.Path(path)
+    own = re.escape(path.stem) + r"(\.\d+)?" + re.escape(path.suffix)
+    name = re.compile(own + r"\.tmp-(?P<pid>\d+)-\d+\.")
+    folder = re.compile(own + r"\.clips\Z")
+    inside = re.compile(r".*\.tmp-(?P<pid>\d+)-\d+\.")
+    removed = []
+    try:
+        entries = os.listdir(path.parent)
+    except OSError:
+        return removed
+    for entry in entries:
+        if _stale(entry, name):
+            _silent_unlink(path.parent / entry)
+            removed.append(path.parent / entry)
+        elif folder.match(entry) and (path.parent / entry).is_dir():
+            clips = path.parent / entry
+            try:
+                files = os.listdir(clips)
+            except OSError:
+                continue
+            live = [f for f in files if inside.match(f) and not _stale(f, inside)]
+            if live or not files:
+                continue  # a running writer's folder (empty: one that is just being set up)
+            if not _refers_to_clips(path.parent / entry[: -len(".clips")], clips):
+                shutil.rmtree(clips, ignore_errors=True)
+                removed.append(clips)
+                continue
+            for f in files:  # the writer is gone: keep only what the published main layer reads
+                if not _PUBLISHED_CLIP.match(f):
+                    _silent_unlink(clips / f)
+                    removed.append(clips / f)
+    return removed
+
+
+def _size(path) -> int:
+    try:
+        return os.stat(path).st_size
+    except OSError:
+        return 0
+
+
+def _free_bytes(folder) -> float:
+    """Bytes free to this user in the file system holding `folder` (inf when it cannot be told)."""
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return float("inf")
+    return float(st.f_bavail) * st.f_frsize
 
 
 def _vec3(v, what):
@@ -193,6 +328,87 @@ def _box_face_quads(lo, hi, faces, inside):
     return quads
 
 
+class _CratePublisher:
+    """One crate layer saved incrementally to its private working file `work` and published under
+    `published` through two mirrors (module docstring); `base` names the private mirror files."""
+
+    def __init__(self, layer, work, published, base):
+        self.layer, self.work, self.published = layer, pathlib.Path(work), pathlib.Path(published)
+        self.base = base
+        self.link_tmp = pathlib.Path(base + ".link")
+        self.mirrors = [pathlib.Path(base + ".a"), pathlib.Path(base + ".b")]
+        self.dirty_from = [0, 0]  # per mirror: lowest working-file offset not yet copied
+        self.next_mirror = 0
+        self.use_links = True
+        self.work_ino = os.stat(self.work).st_ino
+        self.sections_start = _crate_min_section_start(self.work)
+
+    def publish(self):
+        """Save the layer and make `published` a complete copy of the working file."""
+        if not self.layer.Save():
+            raise OSError(f"cannot save USD working file {self.work}")
+        # which bytes of the working file may this save have changed?
+        ino = os.stat(self.work).st_ino
+        if ino != self.work_ino or self.sections_start is None:
+            touched = 0  # rewritten wholesale (or unknown layout): copy everything
+        else:
+            touched = self.sections_start
+        self.work_ino = ino
+        self.sections_start = _crate_min_section_start(self.work)
+        self.dirty_from = [min(d, touched) for d in self.dirty_from]
+        if self.use_links:
+            try:
+                self._publish_mirror()
+                return
+            except OSError:
+                # e.g. no hard links on this file system: fall back to full copies
+                self.use_links = False
+                for m in self.mirrors:
+                    _silent_unlink(m)
+                _silent_unlink(self.link_tmp)
+        tmp = str(self.link_tmp)
+        shutil.copyfile(self.work, tmp)
+        os.replace(tmp, self.published)
+
+    def _publish_mirror(self):
+        i = self.next_mirror
+        mirror = self.mirrors[i]
+        size = os.path.getsize(self.work)
+        fd = os.open(mirror, os.O_RDWR | os.O_CREAT, 0o666)
+        with open(self.work, "rb") as src, os.fdopen(fd, "r+b") as dst:
+            start = min(self.dirty_from[i], size)
+            _copy_range(src, dst, 0, min(_CRATE_BOOTSTRAP_SIZE, start))
+            _copy_range(src, dst, start, size)
+            dst.truncate(size)
+        self.dirty_from[i] = size
+        _silent_unlink(self.link_tmp)
+        os.link(mirror, self.link_tmp)
+        os.replace(self.link_tmp, self.published)
+        self.next_mirror = 1 - i
+
+    def release(self, *, keep_published=False):
+        """Drop the layer and remove the private files (and `published` unless keep_published)."""
+        self.layer = None
+        for p in [*self.mirrors, self.link_tmp, self.work] + ([] if keep_published else [self.published]):
+            _silent_unlink(p)
+
+
+def _copy_samples(src, dst, path, keep=None):
+    """Copy the time samples of attribute `path` from layer src to dst (spec created as in src), only those
+    at times in `keep` unless it is None; their times."""
+    times = src.ListTimeSamplesForPath(path)
+    if keep is not None:
+        times = [t for t in times if t in keep]
+    if not times:
+        return ()
+    if not dst.GetAttributeAtPath(path):
+        prim = Sdf.CreatePrimInLayer(dst, path.GetPrimPath())
+        Sdf.AttributeSpec(prim, path.name, src.GetAttributeAtPath(path).typeName)
+    for t in times:
+        dst.SetTimeSample(path, t, src.QueryTimeSample(path, t))
+    return times
+
+
 # --------------------------------------------------------------------------- writer
 
 
@@ -246,33 +462,71 @@ class UsdWriter:
         self._warned_slow = False
         self._end = 0
         self._closed = False
+        self._failed = False  # a save failed: close() keeps the published file as it is
+        self._next_frame_bytes = 0  # bytes of the frame about to be saved
         self._primvars = {}  # name -> (UsdGeom.Primvar, ncomp)
         self.save_seconds = 0.0  # total wall time spent saving/publishing
         self.last_save_seconds = 0.0
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        base = f"{self.path.name}.tmp-{os.getpid()}-{next(_seq)}"
+        remove_stale_private_files(self.path)
+        self._tag = f"tmp-{os.getpid()}-{next(_seq)}"
+        base = f"{self.path.name}.{self._tag}"
         self._link_tmp = self.path.with_name(base + ".link")
-        if ascii:
+        self._base = base
+        self._work = None
+        self._mirrors = []
+        self._clips_dir = self._static = self._chunk = self._main = None
+        self._static_dirty = False
+        self._compacted_bytes = 0  # size of the full chunks, compacted
+        self._published = set()  # frames saved and published (a failed save's frame is not)
+        self._discarding = False
+        self._finalized = False  # close() merged the frames into `path` (the clips folder is gone)
+        try:
+            self._open(base)
+        except BaseException:  # nothing private is left behind
+            self._closed = True
+            self._release()
+            raise
+
+    def _open(self, base):
+        """Create the layer (and, for .usdc, its private working file), build the stage and publish it."""
+        if self.ascii:
             self._work = None
             self._export_tmp = self.path.with_name(base + ".usda")
             self._layer = Sdf.Layer.CreateAnonymous("warpsph.usda")
         else:
-            self._work = self.path.with_name(base + ".work.usdc")
-            _silent_unlink(self._work)
-            self._layer = Sdf.Layer.CreateNew(str(self._work))
-            if self._layer is None:
-                raise OSError(f"cannot create USD working file {self._work}")
-            self._mirrors = [self.path.with_name(base + ".a"), self.path.with_name(base + ".b")]
-            self._dirty_from = [0, 0]  # per mirror: lowest working-file offset not yet copied
-            self._next_mirror = 0
-            self._use_links = True
-            self._work_ino = os.stat(self._work).st_ino
-            self._sections_start = _crate_min_section_start(self._work)
+            # private files of this output (module docstring); a stale folder of an earlier run of the same
+            # output name belongs to the file being replaced (the CLI never reserves a name whose folder exists)
+            self._clips_dir = self.path.with_name(self.path.name + ".clips")
+            shutil.rmtree(self._clips_dir, ignore_errors=True)
+            self._check_space()
+            self._clips_dir.mkdir()
+            self._main_tmp = self.path.with_name(base + ".main.usdc")  # exported, then renamed onto `path`
+            self._static = self._new_crate("static")
+            self._layer = self._static.layer
+            self._work = self._static.work
+            self._main = Sdf.Layer.CreateAnonymous("warpsph-main.usdc")
+            self._chunk = None  # _CratePublisher of the current chunk (None between a roll and the next frame)
+            self._chunks = []  # (first frame, published name) of every chunk, the current one last
+            self._chunk_frames = 0
+            self._chunk_specs = {}  # attribute path -> its spec in the chunk layer
+            self._frame_bytes = 0  # array bytes authored so far (mean frame size for the chunk length)
+            self._static_dirty = True  # static prims changed since the static layer was last published
 
         self._stage = Usd.Stage.Open(self._layer)
         self._build_stage()
         self._save()
+
+    def _new_crate(self, name, published=None):
+        """A crate layer in <path>.clips/ with its publisher (published as <name>.usdc there by default)."""
+        base = str(self._clips_dir / f"{name}.{self._tag}")  # private names carry this process's id
+        work = pathlib.Path(base + ".work.usdc")
+        _silent_unlink(work)
+        layer = Sdf.Layer.CreateNew(str(work))
+        if layer is None:
+            raise OSError(f"cannot create USD working file {work}")
+        return _CratePublisher(layer, work, published or self._clips_dir / f"{name}.usdc", base)
 
     # ------------------------------------------------------------------ setup
 
@@ -331,6 +585,7 @@ class UsdWriter:
     def add_box_wall(self, name: str, lo, hi, *, inside: bool, faces=None, velocity=(0, 0, 0)) -> None:
         """A wall box [lo, hi] as a UsdGeom.Mesh /World/Walls/<name>, normals pointing into the fluid."""
         self._check_open()
+        self._static_dirty = True
         prim_path = self._free_child_path("/World/Walls", name)
         lo, hi = list(_vec3(lo, "lo")), list(_vec3(hi, "hi"))
         if faces is None:
@@ -373,6 +628,7 @@ class UsdWriter:
 
         vertices (n, 3) [m] in world coordinates, faces (m, 3) vertex indices."""
         self._check_open()
+        self._static_dirty = True
         prim_path = self._free_child_path("/World/Obstacles", name)
         self._obstacle_paths = getattr(self, "_obstacle_paths", {})
         self._obstacle_paths[name] = prim_path
@@ -399,11 +655,13 @@ class UsdWriter:
         xf = UsdGeom.Xformable(prim)
         ops = xf.GetOrderedXformOps()
         op = ops[0] if ops else xf.AddTransformOp()
-        op.Set(Gf.Matrix4d(np.asarray(matrix, dtype=np.float64).T.tolist()), Usd.TimeCode(int(frame)))
+        self._static_dirty |= not ops
+        self._set(op.GetAttr(), Gf.Matrix4d(np.asarray(matrix, dtype=np.float64).T.tolist()), int(frame))
 
     def add_boundary_points(self, name: str, positions: np.ndarray, widths: float) -> None:
         """Static Points prim /World/Boundary/<name> (debug; purpose "guide")."""
         self._check_open()
+        self._static_dirty = True
         prim_path = self._free_child_path("/World/Boundary", name)
         pts_np = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
         UsdGeom.Scope.Define(self._stage, "/World/Boundary")
@@ -447,24 +705,27 @@ class UsdWriter:
                 raise ValueError(f"primvar {name!r} changed from {known[1]} to {ncomp} components")
             pv_values[name] = (_as_float_array(a, n, name) if ncomp == 1 else _as_vec3f_array(a, n, name), ncomp)
 
-        t = Usd.TimeCode(frame)
         f = self._fluid
-        f.GetPointsAttr().Set(pts, t)
-        f.GetVelocitiesAttr().Set(vel, t)
-        f.GetIdsAttr().Set(idv, t)
-        f.GetWidthsAttr().Set(widths, t)
-        f.GetExtentAttr().Set(extent, t)
+        self._set(f.GetPointsAttr(), pts, frame)
+        self._set(f.GetVelocitiesAttr(), vel, frame)
+        self._set(f.GetIdsAttr(), idv, frame)
+        self._set(f.GetWidthsAttr(), widths, frame)
+        self._set(f.GetExtentAttr(), extent, frame)
         for name, (value, ncomp) in pv_values.items():
             if name not in self._primvars:
                 type_name = Sdf.ValueTypeNames.FloatArray if ncomp == 1 else Sdf.ValueTypeNames.Vector3fArray
                 pv = self._primvars_api.CreatePrimvar(name, type_name, UsdGeom.Tokens.vertex)
                 self._primvars[name] = (pv, ncomp)
+                self._static_dirty = True
                 for earlier in self._times:  # appears late: earlier frames must not hold this array
-                    pv.GetAttr().Set(Sdf.ValueBlock(), Usd.TimeCode(earlier))
-            self._primvars[name][0].Set(value, t)
+                    self._set(pv.GetAttr(), Sdf.ValueBlock(), earlier)
+            self._set(self._primvars[name][0].GetAttr(), value, frame)
         for name, (pv, _) in self._primvars.items():
             if name not in pv_values:  # absent this frame: block, so no stale array of the wrong length is held
-                pv.GetAttr().Set(Sdf.ValueBlock(), t)
+                self._set(pv.GetAttr(), Sdf.ValueBlock(), frame)
+        if not self.ascii:
+            self._frame_bytes += sum(4 * len(v) * (3 if n == 3 else 1) for v, n in pv_values.values()) + 36 * n
+            self._chunk_frames += frame not in self._time_set
 
         if frame not in self._time_set:
             self._time_set.add(frame)
@@ -472,16 +733,66 @@ class UsdWriter:
             self._frames_written += 1
         self._end = max(self._end, frame)
         self._stage.SetEndTimeCode(self._end)
+        self._next_frame_bytes = sum(np.asarray(a).nbytes for a in (pos, velocities, ids, *(primvars or {}).values()))
         self._save()
+        self._published.add(frame)
+
+    def _set(self, attr, value, frame):
+        """Author a time sample: on the stage for .usda, in the current chunk layer for .usdc."""
+        if self.ascii:
+            attr.Set(value, Usd.TimeCode(frame))
+            return
+        if self._chunk is None:  # first sample after a roll: start the next chunk here
+            self._chunk = self._new_crate(f"chunk-{len(self._chunks):05d}")
+            self._chunks.append((frame, self._chunk.published.name))
+            self._chunk_frames = 0
+            self._chunk_specs = {}
+        path = attr.GetPath()
+        spec = self._chunk_specs.get(path)
+        if spec is None:
+            prim = Sdf.CreatePrimInLayer(self._chunk.layer, path.GetPrimPath())
+            spec = self._chunk_specs[path] = Sdf.AttributeSpec(prim, attr.GetName(), attr.GetTypeName())
+        self._chunk.layer.SetTimeSample(spec.path, float(frame), value)
 
     # ------------------------------------------------------------------ saving
 
+    def _check_space(self, *, final: bool = False):
+        """Raise OSError(ENOSPC) unless the file system has room for the next save (or, `final`, for the
+        close): USD's crate writer crashes the process (SIGSEGV) on a full disk.
+
+        .usda: a save may write the whole file again plus the new frame and its private copies:
+        2 x the file + 8 x the frame + 256 kB.
+        .usdc: a frame's save writes the frame into the current chunk's working file and a mirror, and a
+        full chunk is compacted once (a copy of the chunk); and the merge at close writes a full copy of
+        every frame (plus its garbage) while the chunks are still on disk. So every save keeps room for
+        that merge too (1.2 x the frames so far and this one), and a run stops with the error while the
+        merge still fits, instead of at close: 4 x the frame + the current chunk + 1.2 x (frames + frame)
+        + 256 kB; the close itself needs 1.2 x the frames + 256 kB."""
+        frame = 0 if final else self._next_frame_bytes
+        if self.ascii:
+            size = self.path.stat().st_size if self.path.exists() else 0
+            need = 2 * size + 8 * frame + _SPACE_MARGIN
+        else:
+            chunk = _size(self._chunk.work) if self._chunk is not None else 0
+            static = _size(self._static.work) if self._static is not None else 0
+            merged = _MERGE_SPACE_FACTOR * (static + self._compacted_bytes + chunk + frame)
+            need = merged + _SPACE_MARGIN + (0 if final else 4 * frame + chunk)
+        free = _free_bytes(self.path.parent)
+        if free < need:
+            raise OSError(errno.ENOSPC, f"no space left on device ({free / 1e6:.2f} MB free, a save needs about "
+                                        f"{need / 1e6:.2f} MB)", str(self.path))
+
     def _save(self):
         t0 = time.perf_counter()
-        if self.ascii:
-            self._publish_text()
-        else:
-            self._publish_crate()
+        try:
+            self._check_space()
+            if self.ascii:
+                self._publish_text()
+            else:
+                self._publish_crate()
+        except OSError:
+            self._failed = True  # the published file keeps every frame saved before this one
+            raise
         self.last_save_seconds = time.perf_counter() - t0
         self.save_seconds += self.last_save_seconds
         if self.ascii and self.last_save_seconds > _SLOW_TEXT_SAVE_S and not self._warned_slow:
@@ -501,73 +812,170 @@ class UsdWriter:
         os.replace(tmp, self.path)
 
     def _publish_crate(self):
-        if not self._layer.Save():
-            raise OSError(f"cannot save USD working file {self._work}")
-        # which bytes of the working file may this save have changed?
-        ino = os.stat(self._work).st_ino
-        if ino != self._work_ino or self._sections_start is None:
-            touched = 0  # rewritten wholesale (or unknown layout): copy everything
-        else:
-            touched = self._sections_start
-        self._work_ino = ino
-        self._sections_start = _crate_min_section_start(self._work)
-        self._dirty_from = [min(d, touched) for d in self._dirty_from]
+        """Publish this frame: the static layer when prims changed, the chunk, then the main layer;
+        compact the chunk and start the next one when it is full."""
+        if self._static_dirty:
+            self._static.publish()
+            self._static_dirty = False
+        if self._chunk is not None:
+            self._chunk.publish()
+        self._publish_main()
+        if self._chunk is not None and self._chunk_frames >= self._chunk_target():
+            tmp = self._chunk.base + ".export.usdc"  # a private name (a kill leaves nothing unaccounted for)
+            if not self._chunk.layer.Export(tmp):
+                _silent_unlink(tmp)
+                raise OSError(errno.EIO, "cannot write USD file", str(self._chunk.published))
+            os.replace(tmp, self._chunk.published)
+            self._compacted_bytes += _size(self._chunk.published)
+            self._chunk.release(keep_published=True)
+            self._chunk = None
 
-        if self._use_links:
-            try:
-                self._publish_mirror()
-                return
-            except OSError:
-                # e.g. no hard links on this file system: fall back to full copies
-                self._use_links = False
-                for m in self._mirrors:
-                    _silent_unlink(m)
-                _silent_unlink(self._link_tmp)
-        tmp = str(self._link_tmp)
-        shutil.copyfile(self._work, tmp)
-        os.replace(tmp, self.path)
+    def _attr_count(self) -> int:
+        return max(len(self._chunk_specs), 1)
 
-    def _publish_mirror(self):
-        i = self._next_mirror
-        mirror = self._mirrors[i]
-        size = os.path.getsize(self._work)
-        fd = os.open(mirror, os.O_RDWR | os.O_CREAT, 0o666)
-        with open(self._work, "rb") as src, os.fdopen(fd, "r+b") as dst:
-            start = min(self._dirty_from[i], size)
-            _copy_range(src, dst, 0, min(_CRATE_BOOTSTRAP_SIZE, start))
-            _copy_range(src, dst, start, size)
-            dst.truncate(size)
-        self._dirty_from[i] = size
-        _silent_unlink(self._link_tmp)
-        os.link(mirror, self._link_tmp)
-        os.replace(self._link_tmp, self.path)
-        self._next_mirror = 1 - i
+    def _mean_frame_bytes(self) -> float:
+        return max(self._frame_bytes / max(len(self._times), 1), 1.0)
+
+    def _chunk_target(self) -> int:
+        """Frames per chunk: a chunk save's sample lists stay below one frame's data, and at least
+        sqrt(frames) so the main layer's clip list (exported every frame) stays short."""
+        lo, hi = _CHUNK_FRAMES
+        b = self._mean_frame_bytes()
+        k = min(b / (_SAMPLE_LIST_BYTES * self._attr_count()), _CHUNK_BYTES / b)
+        return min(hi, max(lo, math.isqrt(len(self._times)), int(k)))
+
+    def _publish_main(self):
+        """The main layer at `path`: the static layer's metadata, the static layer as sublayer, the chunks as clips."""
+        main, src = self._main, self._layer.pseudoRoot
+        for key in src.ListInfoKeys():
+            if key != "subLayers":
+                main.pseudoRoot.SetInfo(key, src.GetInfo(key))
+        rel = f"./{self._clips_dir.name}/"
+        static = rel + self._static.published.name
+        if list(main.subLayerPaths) != [static]:
+            main.subLayerPaths = [static]
+        if self._chunks and self._times:
+            first, last = float(min(self._times)), float(self._end)
+            clips = {"assetPaths": Sdf.AssetPathArray([Sdf.AssetPath(rel + name) for _, name in self._chunks]),
+                     "active": Vt.Vec2dArray([Gf.Vec2d(float(start), k) for k, (start, _) in enumerate(self._chunks)]),
+                     "times": Vt.Vec2dArray([Gf.Vec2d(first, first), Gf.Vec2d(last, last)]),
+                     "primPath": "/World"}
+            world = main.GetPrimAtPath("/World") or Sdf.CreatePrimInLayer(main, "/World")
+            world.SetInfo("clips", {"default": clips})
+        # small (no samples): exported whole to a private name and renamed, so it leaves no garbage
+        if not main.Export(str(self._main_tmp)):
+            _silent_unlink(self._main_tmp)
+            raise OSError(errno.EIO, "cannot write USD file", str(self.path))
+        os.replace(self._main_tmp, self.path)
+
+    def _merge(self, *, published_only=False):
+        """One crate layer at `path` from the static layer and every chunk, saved in steps (flat memory);
+        `published_only` (after a failed save): only the frames published before it, read from the
+        published chunks."""
+        keep = None
+        if published_only:
+            keep = {float(t) for t in self._published}
+        elif self._chunk is not None:
+            self._chunk.publish()
+        work = self._clips_dir / f"merged.{self._tag}.work.usdc"
+        _silent_unlink(work)
+        merged = Sdf.Layer.CreateNew(str(work))
+        if merged is None:
+            raise OSError(f"cannot create USD working file {work}")
+        merged.TransferContent(self._layer)
+        if published_only:
+            merged.endTimeCode = float(max(self._published))
+        frames = pending = 0
+        per_frame, attrs = self._mean_frame_bytes(), self._attr_count()
+        for start, name in self._chunks:
+            if published_only and not (self._clips_dir / name).exists():
+                continue  # started by the frame whose save failed
+            chunk = Sdf.Layer.OpenAsAnonymous(str(self._clips_dir / name))
+            if chunk is None:
+                raise OSError(f"cannot read USD chunk {self._clips_dir / name}")
+            times = set()
+            chunk.Traverse(chunk.pseudoRoot.path, lambda p: p.IsPropertyPath() and times.update(
+                _copy_samples(chunk, merged, p, keep)))
+            chunk = None
+            frames += len(times)
+            pending += len(times)
+            if pending * per_frame * _MERGE_GARBAGE_SHARE >= _SAMPLE_LIST_BYTES * attrs * frames:
+                if not merged.Save():
+                    raise OSError(f"cannot save USD working file {work}")
+                pending = 0
+        if not merged.Save():
+            raise OSError(f"cannot save USD working file {work}")
+        os.replace(work, self.path)
 
     def close(self) -> None:
-        """Final save; idempotent."""
+        """Final save (.usdc: the merge of the chunks into one plain layer at `path`); idempotent. After a
+        failed save (or a failed merge) `path` stays as last published: for .usdc the main layer, which
+        reads its frames from `<path>.clips/` (kept, less the private files)."""
         if self._closed:
             return
+        if self._failed:
+            try:
+                if not self.ascii and not self._discarding and self._published:
+                    # the published frames into one standalone file, where they fit: every save kept room
+                    # for this merge, so after a save refused for lack of space they do
+                    self._check_space(final=True)
+                    self._merge(published_only=True)
+                    self._finalized = True
+            except OSError:
+                pass  # `path` stays the main layer that reads the published frames from <path>.clips/
+            finally:
+                self._closed = True
+                self._release()
+            return
         try:
-            if self.ascii:
-                self._save()
-            else:
-                if not self._layer.Save():
-                    raise OSError(f"cannot save USD working file {self._work}")
-                os.replace(self._work, self.path)
+            try:
+                if self.ascii:
+                    self._save()
+                else:
+                    self._check_space(final=True)
+                    self._merge()
+                    self._finalized = True
+            except OSError:
+                self._failed = True
+                raise
         finally:
             self._closed = True
             self._release()
 
+    def discard(self) -> None:
+        """Close without saving and remove everything this writer created (`path` and its clips folder)."""
+        self._failed = self._discarding = True
+        self.close()
+        _silent_unlink(self.path)
+        if self._clips_dir is not None:
+            shutil.rmtree(self._clips_dir, ignore_errors=True)
+
     def _release(self):
+        """Drop the layers and remove every private file; the clips folder goes once the frames are merged
+        into `path`, else only its private files do (the published main layer reads the rest)."""
         self._primvars.clear()
         self._fluid = self._primvars_api = None
         self._stage = None
         self._layer = None
-        if not self.ascii:
-            for m in self._mirrors:
-                _silent_unlink(m)
-            _silent_unlink(self._work)
-        _silent_unlink(self._link_tmp)
+        self._main = None
+        for pub in (self._static, self._chunk):
+            if pub is not None:
+                pub.release(keep_published=True)
+        self._chunk = None
+        self._chunk_specs = {}
+        for m in self._mirrors:
+            _silent_unlink(m)
+        for p in (self._work, self._link_tmp, getattr(self, "_export_tmp", None), getattr(self, "_main_tmp", None)):
+            if p is not None:
+                _silent_unlink(p)
+        for p in self.path.parent.glob(glob.escape(self._base) + ".*"):  # e.g. a save's own temp file, .work.XXXXXX
+            _silent_unlink(p)
+        if self._clips_dir is not None:
+            if self._finalized or not self.path.exists():
+                shutil.rmtree(self._clips_dir, ignore_errors=True)
+            else:
+                for p in self._clips_dir.glob(f"*.{glob.escape(self._tag)}.*"):
+                    _silent_unlink(p)
 
     def __enter__(self):
         return self
@@ -578,9 +986,7 @@ class UsdWriter:
     def __del__(self):
         try:
             if not getattr(self, "_closed", True):
-                # the published file already holds every saved frame; just drop the private files
-                self._closed = True
-                self._release()
+                self.close()  # a last archive save makes `path` standalone (on failure it still reads the clips)
         except Exception:
             pass
 
