@@ -1,4 +1,4 @@
-"""Per-frame diagnostics (METHODS.md): energy, enstrophy, momenta, density error, solver effort."""
+"""Per-frame diagnostics (docs/methods.md): energy, enstrophy, momenta, density error, solver effort."""
 from __future__ import annotations
 
 import csv

@@ -77,7 +77,7 @@ MATERIAL = (
     Param("rest_density", "float", 1000.0, 0.0, None, "kg/m^3", "rest density rho0", low_open=True),
     Param("viscosity", "float", 0.0, 0.0, None, "m^2/s", "kinematic viscosity nu"),
     Param("xsph", "float", 0.0, 0.0, 1.0, "1", "XSPH velocity smoothing coefficient"),
-    Param("viscosity_operator", "str", "standard", doc="discrete Laplacian of the viscosity: \"standard\" (METHODS.md, conserves momentum "
+    Param("viscosity_operator", "str", "standard", doc="discrete Laplacian of the viscosity: \"standard\" (docs/methods.md, conserves momentum "
           "pair by pair) or \"consistent\" (kernel-gradient corrected: exact for quadratic fields on a lattice, 20 x closer in disorder; not momentum-conserving)",
           choices=VISCOSITY_OPERATORS),
     Param("shifting", "float", 0.0, 0.0, 6.0, "1", "particle shifting strength A: each step moves particles by -A h |v|_max dt grad(rho) / rho0 "

@@ -5,7 +5,7 @@ called after the neighbour lists and densities of the step exist; it adds into t
 acceleration array `accel` [m/s^2] (integrated by the solver as v += dt accel). One code path serves
 2D and 3D: 2D runs in the z = 0 plane with vec3 data, where every curl lies along z.
 
-Operators (METHODS.md, V_j = m / rho_j, gradW_ij = grad_i W(x_i - x_j)):
+Operators (docs/methods.md, V_j = m / rho_j, gradW_ij = grad_i W(x_i - x_j)):
     <curl v>_i   = sum_j V_j (v_i - v_j) x gradW_ij + sum_b V_b (v_i - v_b) x gradW_ib   (sph.curl_velocity)
     <grad f>_i   = sum_j V_j (f_j - f_i) gradW_ij
 A rigid rotation v = Omega x x gives <curl v> = +2 Omega (about 2.03 Omega on the 2r lattice, h = 4r).
