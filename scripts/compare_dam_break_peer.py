@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import inspect
 import json
 import os
 import subprocess
@@ -34,14 +35,20 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import warpsph  # noqa: E402
 from validate_dam_break import A, G, T_PER_SECOND, compare, front_history  # noqa: E402
 from warpsph.data import read_reference  # noqa: E402
+from warpsph.sampling import surge_front  # noqa: E402
 from warpsph.errors import WarpsphError  # noqa: E402
 
 SCENE = ROOT / "scenes" / "dam_break_2d.toml"
+
+PEER_CFL_SCALE = 0.4
+"""SPlisHSPlasH's CFL step is cflFactor 0.4 (2r) / v_max, warpsph's cfl (2r) / v_max: cflFactor = cfl / 0.4
+(warpsph's default cfl 0.4 is the peer's cflFactor 1)."""
 
 RUNNER = r'''
 import json, sys, time
 import numpy as np
 import pysplishsplash as sph
+# SURGE_FRONT
 scene_file, end_time, out_dir, radius = sys.argv[1], float(sys.argv[2]), sys.argv[3], float(sys.argv[4])
 base = sph.Exec.SimulatorBase()
 base.init(sceneFile=scene_file, useGui=False, useCache=False, stopAt=end_time, outputDir=out_dir, initialPause=False)
@@ -52,7 +59,7 @@ def sample():
     fluid = sph.Simulation.getCurrent().getFluidModel(0)
     x = np.array(fluid.getFieldBuffer("position"), copy=False)[: fluid.numActiveParticles()]
     t.append(float(sph.TimeManager.getCurrent().getTime()))
-    front.append(float(x[:, 0].max()) + radius)
+    front.append(surge_front(x, radius))
 sample()
 base.setTimeStepCB(sample)
 t0 = time.perf_counter(); base.runSimulation(); wall = time.perf_counter() - t0
@@ -80,7 +87,7 @@ def peer_scene(scene, data_dir: str) -> dict:
     return {
         "Configuration": {
             "sim2D": True, "particleRadius": r, "simulationMethod": 4, "gravitation": list(sim.gravity),
-            "timeStepSize": min(1e-4, sim.dt_max), "cflMethod": 1, "cflFactor": sim.cfl, "cflMaxTimeStepSize": sim.dt_max,
+            "timeStepSize": min(1e-4, sim.dt_max), "cflMethod": 1, "cflFactor": sim.cfl / PEER_CFL_SCALE, "cflMaxTimeStepSize": sim.dt_max,
             "boundaryHandlingMethod": 0, "enableVTKExport": False, "enablePartioExport": False,
             "DFSPH": {"minIterations": opts["min_iterations"], "maxIterations": opts["max_iterations"],
                       "maxError": 100 * opts["max_density_error"],  # percent in SPlisHSPlasH
@@ -120,7 +127,7 @@ def peer_front(radius: float, t_max: float):
         path = os.path.join(tmp, "dam_break_2d.json")
         Path(path).write_text(json.dumps(peer_scene(scene, data_dir)))
         runner = os.path.join(tmp, "runner.py")
-        Path(runner).write_text(RUNNER)
+        Path(runner).write_text(RUNNER.replace("# SURGE_FRONT", inspect.getsource(surge_front)))
         env = dict(os.environ, LD_PRELOAD=helpers.system_libgldispatch())
         out = subprocess.run([python, runner, path, repr(end), os.path.join(tmp, "out"), repr(radius)],
                              env=env, capture_output=True, text=True)

@@ -1,9 +1,14 @@
 #!/usr/bin/env python3
 """2D dam break against Martin & Moyce (1952): surge front position Z = z/a over T = t sqrt(2 g / a).
 
-Runs scenes/dam_break_2d.toml (column a = 0.25 m wide, H = 2a) at the chosen resolution, samples the
-front z = max x of the fluid + r after every frame, prints the relative error at each reference point
-with T <= --t-max and writes a plot (matplotlib, optional extra `plot`).
+Runs scenes/dam_break_2d.toml (column a = 0.25 m wide, H = 2a) at the chosen resolution and samples the
+front after every frame: the farthest x where the fluid is at least two particles high, plus r
+(warpsph.sampling.surge_front; a leading particle or a thin sheet does not count). The experiment's
+clock starts before the gate is fully out of the way, so the data lag by a release delay: the script fits
+the time shift dT of the data against the simulated front (least squares of the relative error), then
+prints the relative error at each reference point with T <= --t-max, before and after the shift, and
+writes a plot (matplotlib, optional extra `plot`). Criterion (issue 14): dT in [0, 0.25] and every
+shifted point within 5 % for T <= 3.
 
   python scripts/validate_dam_break.py --radius 0.0025 --plot dam_break_front.png
   python scripts/validate_dam_break.py --radius 0.005 --set fluid.viscosity=1e-6   # water's viscosity
@@ -23,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
 from warpsph.data import read_reference  # noqa: E402
+from warpsph.sampling import fit_time_shift, surge_front  # noqa: E402
 
 
 A, G = 0.25, 9.81  # column width a [m] of scenes/dam_break_2d.toml and gravity [m/s^2]
@@ -42,7 +48,7 @@ def front_history(radius: float, t_max: float, solver: str, fps: float = 60.0, s
     while True:
         x = sim.fluid_numpy(refresh=False)["position"]
         T.append(sim.time * T_PER_SECOND)
-        Z.append((x[:, 0].max() + radius) / A)
+        Z.append(surge_front(x, radius) / A)
         if sim.time >= end - 1e-9:
             break
         target = min(sim.time + 1.0 / fps, end)
@@ -63,7 +69,7 @@ def compare(T, Z, t_max: float):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--radius", type=float, default=0.0025)
-    ap.add_argument("--t-max", type=float, default=2.5, help="largest non-dimensional time T compared")
+    ap.add_argument("--t-max", type=float, default=3.0, help="largest non-dimensional time T compared")
     ap.add_argument("--solver", default="dfsph", choices=["dfsph", "wcsph"])
     ap.add_argument("--plot", help="write a PNG of Z(T) against the reference")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override, as warpsph run --set")
@@ -72,9 +78,11 @@ def main() -> int:
     t_ref, z_ref, z_sim, rel = compare(T, Z, a.t_max)
     extra = "".join(f", {kv}" for kv in a.set)
     print(f"dam break 2D: r = {sim.model.particle_radius:g} m{extra}, {sim.model.fluid_count} fluid particles, {sim.step_count} steps, {wall:.1f} s wall")
-    for t, zr, zs, e in zip(t_ref, z_ref, z_sim, rel):
-        print(f"  T = {t:5.3f}  Z_ref = {zr:5.3f}  Z_sim = {zs:5.3f}  error = {100 * e:+5.1f} %")
-    print(f"max |error| = {100 * np.abs(rel).max():.1f} % over {len(rel)} reference points with T <= {a.t_max}")
+    shift, shifted = fit_time_shift(T, Z, t_ref, z_ref)
+    for t, zr, zs, e, es in zip(t_ref, z_ref, z_sim, rel, shifted):
+        print(f"  T = {t:5.3f}  Z_ref = {zr:5.3f}  Z_sim = {zs:5.3f}  error = {100 * e:+5.1f} %  after the shift {100 * es:+5.1f} %")
+    print(f"max |error| = {100 * np.abs(rel).max():.1f} % over {len(rel)} reference points with T <= {a.t_max}; "
+          f"fitted release delay dT = {shift:.3f} (criterion: 0 .. 0.25), max |error| after it {100 * np.abs(shifted).max():.1f} % (criterion: 5 %)")
     if a.plot:
         import matplotlib
 

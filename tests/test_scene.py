@@ -400,7 +400,7 @@ def test_minimal_2d(tmp_path):
     assert s.fluid_blocks[0].max == (1.0, 1.0, 0.0)
     assert s.fluid.name == "Water" and s.fluid.vorticity == "micropolar"
     assert s.fluid.vorticity_options == {"transfer_coefficient": 0.05, "inverse_microinertia": 0.5,
-                                         "angular_xsph": 0.05, "initial_angular_velocity": (0.0, 0.0, 1.0)}
+                                         "angular_xsph": 0.05, "initial_angular_velocity": (0.0, 0.0, 1.0), "form": "published"}
     wall, lid = s.walls
     assert wall.name == "Wall0" and wall.faces == ("-x", "+x", "-y")
     assert lid.velocity == (1.0, 0.0, 0.0) and lid.faces == ("+y",)

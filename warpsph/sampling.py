@@ -149,3 +149,38 @@ def cavity_stream_function(sim, n: int = 41, order: int = 0, lid_speed: float | 
     f = sim.fluid_numpy()
     return stream_function(f["position"], f["velocity"][:, 0], mass=f["mass"], density=f["density"],
                            h=sim.model.support_radius, n=n, order=order, lid_speed=lid_speed)
+
+
+def surge_front(position, radius: float, *, min_layers: int = 2, floor: float = 0.0, axis: int = 0, up: int = 1) -> float:
+    """The surge front of a collapsing column [m]: the farthest x (along `axis`) where the fluid is at least
+    `min_layers` particles high, the top of the fluid in a column of width 2r being above floor + min_layers 2r,
+    plus r (the particle's extent); a single leading particle or a thin sheet does not count. position (n, 3)."""
+    x = np.asarray(position, dtype=np.float64)
+    spacing = 2.0 * radius
+    bins = np.floor(x[:, axis] / spacing).astype(np.int64)
+    top = x[:, up] + radius - floor
+    order = np.argsort(bins)
+    b, t = bins[order], top[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(b)) + 1]
+    heights = np.maximum.reduceat(t, starts)
+    thick = b[starts][heights >= min_layers * spacing - 1e-9 * spacing]
+    if len(thick) == 0:
+        return float("nan")
+    far = thick.max()
+    return float(x[bins == far, axis].max() + radius)
+
+
+def fit_time_shift(t_sim, z_sim, t_ref, z_ref, *, shifts=None) -> tuple[float, np.ndarray]:
+    """The time shift dT that best aligns a simulated front z_sim(t_sim) with reference data z_ref(t_ref):
+    least squares of the relative error (z_sim(t_ref - dT) - z_ref) / z_ref over the reference points, on a
+    grid of dT (default -0.5 .. 1.0 in steps of 0.001, in the units of t). Returns (dT, relative errors)."""
+    t_sim, z_sim = np.asarray(t_sim, float), np.asarray(z_sim, float)
+    t_ref, z_ref = np.asarray(t_ref, float), np.asarray(z_ref, float)
+    shifts = np.arange(-0.5, 1.0 + 5e-4, 1e-3) if shifts is None else np.asarray(shifts, float)
+    best, best_cost = 0.0, np.inf
+    for d in shifts:
+        rel = (np.interp(t_ref - d, t_sim, z_sim) - z_ref) / z_ref
+        cost = float(np.sum(rel * rel))
+        if cost < best_cost:
+            best, best_cost = float(d), cost
+    return best, (np.interp(t_ref - best, t_sim, z_sim) - z_ref) / z_ref
