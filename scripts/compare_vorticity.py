@@ -6,12 +6,13 @@ Two flows, each run with the three methods:
   Re = 1000 shifting, A = 0.7 at dt_max = 5 ms): kinetic
   energy and enstrophy over time, the primary vortex centre (minimum of the stream function) and
   the strength of the bottom corner vortices (stream function extrema there);
-- a decaying 2D Taylor-Green vortex (unit-period box, periodic; DFSPH with tension): kinetic energy
-  at half the run and at its end against the analytic decay E/E0 = exp(-16 pi^2 nu t) (velocity
-  amplitude exp(-8 pi^2 nu t)) and enstrophy; plus classical SPH with the consistent viscosity operator.
+- the decaying 2D Taylor-Green vortex (scenes/taylor_green_2d.toml: U = 1, the base solver's settings;
+  --tg-re, --tg-n): kinetic energy at half the run and at its end against the analytic decay
+  E/E0 = exp(-16 pi^2 nu t), and enstrophy.
+Every column has the same XSPH (0.02), so the columns differ by the vorticity method alone.
 Prints a Markdown table and writes a figure with the three cavity vorticity fields side by side.
 
-  python scripts/compare_vorticity.py --cavity-time 20 --tg-time 1 --figure vorticity_methods.png
+  python scripts/compare_vorticity.py --cavity-time 20 --tg-time 2 --figure scripts/results/vorticity_methods.png
 """
 from __future__ import annotations
 
@@ -26,13 +27,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
-from warpsph.analytic import taylor_green_energy, taylor_green_velocity  # noqa: E402
+from warpsph.analytic import taylor_green_energy  # noqa: E402
 from warpsph.sampling import cavity_stream_function  # noqa: E402
 
 METHODS = ("none", "confinement", "micropolar")
 # Method settings used for the comparison (SPlisHSPlasH-like magnitudes, METHODS.md reference values).
 SETTINGS = {
-    "none": [],
+    "none": ["fluid.xsph=0.02"],  # the same XSPH in every column, so the columns differ by the method only
     "confinement": ['fluid.vorticity="confinement"', "fluid.confinement.epsilon=0.01", "fluid.xsph=0.02"],
     "micropolar": ['fluid.vorticity="micropolar"', "fluid.micropolar.transfer_coefficient=0.002",
                    "fluid.micropolar.inverse_microinertia=0.5", "fluid.micropolar.angular_xsph=0.05", "fluid.xsph=0.02"],
@@ -69,20 +70,12 @@ def run_cavity(method: str, end_time: float, radius: float):
     return sim, wall
 
 
-def run_taylor_green(method: str, end_time: float, n: int = 40, nu: float = 0.01, speed: float = 0.1, extra=()):
-    """Unit-period Taylor-Green vortex u = U (sin kx cos ky, -cos kx sin ky), k = 2 pi. A periodic box is a
-    confined flow: the DFSPH solve runs with tension (signed residuals about the box's mean density)."""
-    r = 1.0 / (2 * n)
-    data = {
-        "simulation": {"dimension": 2, "particle_radius": r, "gravity": [0, 0], "end_time": end_time, "fps": 20, "dt_max": 0.01},
-        "domain": {"min": [0, 0], "max": [1, 1], "periodic": ["x", "y"]},
-        "solver": {"name": "dfsph", "tension": True, "relaxation": 0.5},
-        "fluid": {"viscosity": nu},
-        "fluid_blocks": [{"min": [0, 0], "max": [1, 1]}],
-    }
-    data = warpsph.scene.apply_overrides(data, SETTINGS[method] + list(extra), None)
-    sim = warpsph.Simulation(warpsph.parse_scene(data))
-    sim.set_fluid_numpy(velocity=taylor_green_velocity(sim.fluid_numpy()["position"], speed))
+def run_taylor_green(method: str, end_time: float, n: int = 50, reynolds: float = 100.0, extra=()):
+    """scenes/taylor_green_2d.toml (U = 1 m/s, unit periodic box, the base solver's settings) at n x n and
+    Re = 1 / nu, with the method's settings."""
+    overrides = [f"simulation.end_time={end_time}", f"simulation.particle_radius={0.5 / n!r}", f"fluid.viscosity={1.0 / reynolds!r}",
+                 *SETTINGS[method], *extra]
+    sim = warpsph.Simulation(warpsph.load_scene(ROOT / "scenes" / "taylor_green_2d.toml", overrides=overrides))
     if "angular_velocity" in sim.fluid_numpy():
         curl = sim.fluid_numpy()["vorticity"]
         sim.set_fluid_numpy(angular_velocity=0.5 * curl)  # spin starts at half the vorticity (rigid-rotation equilibrium)
@@ -101,7 +94,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cavity-time", type=float, default=20.0)
     ap.add_argument("--cavity-radius", type=float, default=0.01)
-    ap.add_argument("--tg-time", type=float, default=1.0)
+    ap.add_argument("--tg-time", type=float, default=2.0)
+    ap.add_argument("--tg-n", type=int, default=50)
+    ap.add_argument("--tg-re", type=float, default=100.0)
     ap.add_argument("--figure", help="PNG with the three cavity vorticity fields side by side")
     a = ap.parse_args()
     rows, cavities = [], {}
@@ -110,23 +105,21 @@ def main() -> int:
         cavities[m] = sim
         d = sim.frame_diagnostics
         met = cavity_metrics(sim)
-        tg = run_taylor_green(m, a.tg_time)
+        tg = run_taylor_green(m, a.tg_time, a.tg_n, a.tg_re)
         rows.append((m, d[-1]["kinetic_energy"], d[-1]["enstrophy"], met, wall, simulated_energy(tg, 0.5 * a.tg_time),
                      simulated_energy(tg, a.tg_time), tg.frame_diagnostics[-1]["enstrophy"] / tg.frame_diagnostics[0]["enstrophy"]))
         print(f"{m}: cavity done in {wall:.0f} s", flush=True)
     print(f"\nLid-driven cavity Re = 1000 at t = {a.cavity_time:g} s ({cavities['none'].model.fluid_count} particles); "
-          f"Taylor-Green (nu = 0.01, U = 0.1, 40 x 40) at t = {a.tg_time:g} s\n")
+          f"Taylor-Green (Re = {a.tg_re:g}, U = 1, {a.tg_n} x {a.tg_n}) at t = {a.tg_time:g} s; XSPH 0.02 in every column\n")
     half, full = 0.5 * a.tg_time, a.tg_time
+    nu = 1.0 / a.tg_re
     print(f"| method | cavity KE [J] | cavity enstrophy | primary vortex centre | psi min | corner vortices psi (BL / BR) | wall s | "
-          f"TG E/E0 at {half:g} s (exact {taylor_green_energy(half, 0.01):.3f}) | at {full:g} s (exact {taylor_green_energy(full, 0.01):.3f}) | TG enstrophy / initial |")
+          f"TG E/E0 at {half:g} s (exact {taylor_green_energy(half, nu):.4f}) | at {full:g} s (exact {taylor_green_energy(full, nu):.4f}) | TG enstrophy / initial |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for m, ke, ens, met, wall, tg_half, tg_full, tg_ens in rows:
         cx, cy = met["primary_centre"]
         print(f"| {m} | {ke:.2f} | {ens:.1f} | ({cx:.3f}, {cy:.3f}) | {met['primary_psi']:.4f} | "
-              f"{met['bottom_left']:.2e} / {met['bottom_right']:.2e} | {wall:.0f} | {tg_half:.3f} | {tg_full:.3f} | {tg_ens:.3f} |")
-    tg = run_taylor_green("none", a.tg_time, extra=['fluid.viscosity_operator="consistent"'])
-    print(f"\nclassical SPH with fluid.viscosity_operator = \"consistent\": TG E/E0 {simulated_energy(tg, half):.3f} at {half:g} s, "
-          f"{simulated_energy(tg, full):.3f} at {full:g} s")
+              f"{met['bottom_left']:.2e} / {met['bottom_right']:.2e} | {wall:.0f} | {tg_half:.4f} | {tg_full:.4f} | {tg_ens:.3f} |")
     if a.figure:
         import matplotlib
 

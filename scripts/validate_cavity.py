@@ -60,11 +60,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--end-time", type=float, default=20.0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--scene", default="lid_driven_cavity_2d", help="a shipped cavity scene (lid_driven_cavity_2d, lid_driven_cavity_re1000_2d) or a .toml path")
+    ap.add_argument("--csv", help="append the figures to this results CSV (scripts/resultlog.py)")
     ap.add_argument("--average", type=float, default=5.0,
                     help="average the profiles over the last AVERAGE seconds (every 0.1 s; the stream function every 0.5 s)")
     ap.add_argument("--plot", help="write a PNG of both profiles against Ghia")
     a = ap.parse_args()
-    scene = warpsph.load_scene(ROOT / "scenes" / "lid_driven_cavity_2d.toml", overrides=[f"simulation.end_time={a.end_time}"] + a.set)
+    path = Path(a.scene) if a.scene.endswith(".toml") else ROOT / "scenes" / f"{a.scene}.toml"
+    scene = warpsph.load_scene(path, overrides=[f"simulation.end_time={a.end_time}"] + a.set)
     sim = warpsph.Simulation(scene)
     t0 = time.perf_counter()
     start = max(a.end_time - a.average, 0.0)
@@ -108,6 +111,16 @@ def main() -> int:
     k = np.unravel_index(np.argmin(np.where(inner[:, None] & inner[None, :], psi, np.inf)), psi.shape)  # not a corner artefact
     print(f"primary vortex: psi_min / (U L) = {psi[k]:.4f} at ({g[k[0]]:.2f}, {g[k[1]]:.2f}) (Ghia Re = {table}: {ghia_psi[0]:.4f} at "
           f"({ghia_psi[1]:.3f}, {ghia_psi[2]:.3f}), psi_min {100 * (psi[k] / ghia_psi[0] - 1):+.1f} %; Stokes flow, Re -> 0: -0.1000 at (0.500, 0.764))")
+    if a.csv:
+        sys.path.insert(0, str(ROOT / "scripts"))
+        from resultlog import append_rows
+
+        case = f"cavity_re{reynolds:g}_{int(round(1 / sim.model.spacing))}x{int(round(1 / sim.model.spacing))}"
+        figures = [("psi_min", float(psi[k])), ("wall_seconds", wall)]
+        if abs(reynolds - table) <= 1e-6 * table:  # Ghia's tables are for this Re
+            figures += [("u_rms_over_U", urms), ("v_rms_over_U", vrms), ("psi_min_error", float(psi[k] / ghia_psi[0] - 1))]
+        append_rows(a.csv, [{"case": case, "figure": name, "value": value} for name, value in figures],
+                    command="python scripts/validate_cavity.py " + " ".join(sys.argv[1:]))
     f, h = sim.fluid_numpy(), sim.model.support_radius
     noise = velocity_scatter(f["position"], f["velocity"], mass=f["mass"], density=f["density"], h=h, dimension=2, lo=(h, h), hi=(1 - h, 1 - h))
     print(f"particle velocity scatter about the local linear fit (farther than h from the walls, at the end): {noise:.4f} U")
