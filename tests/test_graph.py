@@ -25,6 +25,9 @@ CASES = {
     "confinement-wcsph": ("dam_break", ["simulation.particle_radius=0.1", 'fluid.vorticity="confinement"', 'solver.name="wcsph"']),
     # a kinematic obstacle: boundary particles moved (poses from the host) and their grid rebuilt before every replay
     "moving-obstacle": ("rotating_paddle", ["simulation.particle_radius=0.05"]),
+    # the periodic Taylor-Green box: the position-level density correction (a third solve and its
+    # displacement), corrected pair gradients, shifting
+    "taylor-green-position": ("taylor_green_2d", ["simulation.particle_radius=0.025"]),
 }
 
 
@@ -228,7 +231,7 @@ def test_a_capture_that_fails_falls_back_to_eager_steps(monkeypatch):
     assert_same_state(eager, graph)
 
 
-@pytest.mark.parametrize("case", ["cavity-shifting", "micropolar", "moving-obstacle"])
+@pytest.mark.parametrize("case", ["cavity-shifting", "micropolar", "moving-obstacle", "taylor-green-position"])
 def test_nothing_is_allocated_or_read_back_while_the_step_is_captured(case, monkeypatch):
     """A CUDA graph's loop bodies may not allocate, so every buffer must exist before the capture: the
     cavity starts at rest, so its first (eager) step shifts in no pass and the shifting's wall buffers
