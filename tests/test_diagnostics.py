@@ -46,7 +46,7 @@ def test_density_errors_report_compression_and_expansion():
 def test_angular_momentum_does_not_jump_when_particles_cross_a_periodic_boundary():
     """A periodic channel in uniform flow along x (no forces act: no gravity, no viscosity): particles leave at
     x = 1 and come back at x = 0. With wrapped positions the orbital angular momentum about the centre of mass
-    would jump by about m L v_y-scale terms at every crossing; unwrapped it stays at its start value."""
+    jumps by m L v_y at every crossing (about 1e-2 M U L per frame here); unwrapped it stays within 1e-3 M U L."""
     data = {
         "simulation": {"dimension": 2, "particle_radius": 0.025, "gravity": [0, 0], "end_time": 0.5, "fps": 20},
         "domain": {"min": [0, 0], "max": [1, 1], "periodic": ["x", "y"]},
@@ -58,9 +58,9 @@ def test_angular_momentum_does_not_jump_when_particles_cross_a_periodic_boundary
     x = sim.fluid_numpy()["position"]
     v = np.zeros_like(x)
     v[:, 0] = 1.0
-    v[:, 1] = 0.2 * np.sin(2 * np.pi * x[:, 0])  # a shear wave, so L about the centre is not zero
+    v[:, 1] = 0.5 * np.sin(2 * np.pi * x[:, 0])  # a shear wave, so L about the centre is not zero
     sim.set_fluid_numpy(velocity=v)
     sim.run()
     lz = np.array([row["angular_momentum_orbital"][2] for row in sim.frame_diagnostics])
     scale = sim.model.particle_mass * sim.model.fluid_count * 1.0 * 1.0  # M U L
-    assert np.abs(np.diff(lz)).max() < 0.02 * scale
+    assert np.abs(np.diff(lz)).max() < 1e-3 * scale
