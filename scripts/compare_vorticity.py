@@ -31,7 +31,7 @@ from warpsph.analytic import taylor_green_energy  # noqa: E402
 from warpsph.sampling import cavity_stream_function  # noqa: E402
 
 METHODS = ("none", "confinement", "micropolar")
-# Method settings used for the comparison (SPlisHSPlasH-like magnitudes, METHODS.md reference values).
+# Method settings used for the comparison (SPlisHSPlasH-like magnitudes, docs/methods.md reference values).
 SETTINGS = {
     "none": ["fluid.xsph=0.02"],  # the same XSPH in every column, so the columns differ by the method only
     "confinement": ['fluid.vorticity="confinement"', "fluid.confinement.epsilon=0.01", "fluid.xsph=0.02"],

@@ -6,7 +6,7 @@ solves it directly (no time stepping, no solver tolerance):
 
     nu L(v) - G(kappa) = 0,   D(v) = 0
 
-- L: the viscosity of scenes/lid_driven_cavity_2d.toml, "standard" (METHODS.md) or "consistent"
+- L: the viscosity of scenes/lid_driven_cavity_2d.toml, "standard" (docs/methods.md) or "consistent"
   (warpsph/forces/viscosity.py), walls at their Adami velocity 2 v_wall - v~_b;
 - G: the DFSPH pressure acceleration sum_j m (kappa_i + kappa_j) gradW_ij + sum_b psi_b kappa_i gradW_ib;
 - D: the DFSPH density rate sum_j m (v_i - v_j) . gradW_ij + sum_b psi_b (v_i - dx_b/dt) . gradW_ib,

@@ -1,4 +1,4 @@
-"""Cubic spline kernel (METHODS.md "Kernel"): the Warp funcs `cubic_w` / `cubic_grad`, evaluated through
+"""Cubic spline kernel (docs/methods.md "Kernel"): the Warp funcs `cubic_w` / `cubic_grad`, evaluated through
 small kernels defined here, against the host copy `cubic_w_numpy`, finite differences and the
 integral and lattice identities an SPH kernel must satisfy.
 
@@ -172,7 +172,7 @@ def test_gradient_moment_identity(d):
     identity, integration by parts of int x (x) grad W dV). So: M = c I with c from an independent
     finite-difference sum (1e-5), |c - 1| <= 2.5 %, and on a lattice resolving the kernel (s = h/4) M = I within
     1e-3. This c is the factor by which every SPH difference operator on the rest lattice exceeds the exact
-    value (curl of a rigid rotation: 2c Omega = 2.03 Omega in 2D, METHODS.md).
+    value (curl of a rigid rotation: 2c Omega = 2.03 Omega in 2D, docs/methods.md).
     """
     k = kernel_normalisation(H, d)
     m, g, c_fd = _moments(2 * R, H, d)

@@ -52,7 +52,7 @@ def min_image(d, period):
 
 
 def grad_numpy(x, h, dim):
-    """Analytic grad_i W for x = x_i - x_j, float64 (the formula of METHODS.md; test_kernel checks it by FD)."""
+    """Analytic grad_i W for x = x_i - x_j, float64 (the formula of docs/methods.md; test_kernel checks it by FD)."""
     k = kernel_normalisation(h, dim)
     r = np.linalg.norm(x, axis=-1)
     q = r / h

@@ -1,4 +1,4 @@
-"""SPH difference operators of warpsph.sph (METHODS.md "Operators") on a fluid block at rest.
+"""SPH difference operators of warpsph.sph (docs/methods.md "Operators") on a fluid block at rest.
 
 A Simulation of a single fluid block (no walls, no gravity) is built but never stepped; its solver
 builds the CSR lists and the density (solver.update_neighbors, solver.compute_density), and the
@@ -120,7 +120,7 @@ def test_divergence_of_linear_velocity(block):
 
 
 def test_curl_of_rigid_rotation(block):
-    """<curl v>_i = tr(M) Omega - M Omega = 2 c Omega for v = Omega x (x - x0) (METHODS.md sign check:
+    """<curl v>_i = tr(M) Omega - M Omega = 2 c Omega for v = Omega x (x - x0) (docs/methods.md sign check:
     +2 Omega, about 2.03 Omega on the lattice): 2 c Omega to 1e-3 and 2 Omega within 3 %."""
     d, x, depth = block["d"], block["x"], block["depth"]
     omega = np.array([0.3, -0.5, 0.8]) if d == 3 else np.array([0.0, 0.0, 1.7])

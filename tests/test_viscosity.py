@@ -1,6 +1,6 @@
 """The two discrete viscosity operators (warpsph/forces/viscosity.py) against nu laplacian(v).
 
-"standard" (METHODS.md): 2 (d + 2) nu sum_j V_j (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij.
+"standard" (docs/methods.md): 2 (d + 2) nu sum_j V_j (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij.
 "consistent": nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji), w_ij = -2 V_j (x_ij . gradW_ij)
 / (|x_ij|^2 + 0.01 h^2), G_i the kernel-gradient-corrected velocity gradient: exact for quadratic fields
 where the neighbourhood's second moment is isotropic (lattice, jittered lattice interiors).

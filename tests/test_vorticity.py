@@ -1,4 +1,4 @@
-"""Vorticity confinement and the micropolar model (METHODS.md): curl sign, forces, conservation.
+"""Vorticity confinement and the micropolar model (docs/methods.md): curl sign, forces, conservation.
 
 Small CPU scenes built in code (2D: 30 x 30 particles, r = 0.01 m, h = 4r, lattice spacing 2r).
 Conventions: x_ij = x_i - x_j, gradW_ij = grad_i W(x_ij), V_j = m / rho_j.

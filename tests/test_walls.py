@@ -72,7 +72,7 @@ def test_poiseuille_profile(operator):
     """Plane Poiseuille flow, u(y) = f y (H - y) / (2 nu), u_max = f H^2 / (8 nu) = 0.04 m/s (H = 0.2 m,
     nu = 0.05 m^2/s, f = 0.4 m/s^2, 2r = H / 10); the transient has decayed to exp(-pi^2 2.5) ~ 2e-11.
     The consistent operator is within 3 % of u_max and 5 % RMS of the profile (measured +1.1 % and 2.2 %;
-    0.6 % and 0.8 % at 2r = H / 20). The standard operator (METHODS.md) overshoots by a resolution-
+    0.6 % and 0.8 % at 2r = H / 20). The standard operator (docs/methods.md) overshoots by a resolution-
     independent third (measured u_max 1.38 x, and 1.37 x at 2r = H / 20): the flow keeps its rows, and
     on rows the standard form gives 0.65 x the Laplacian of a shear profile."""
     y, u, exact = poiseuille_profile(operator)
