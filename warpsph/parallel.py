@@ -8,14 +8,9 @@ that reduces into one slot (an error sum, a maximum) gets a one-slot view per ra
 `REDUCTION_SLOTS` slots, which the caller then sums or maximises on the host. Nothing changes on CUDA:
 there the launch is one range.
 
-Measured on the 2-core CPU: a neighbour-loop kernel over 64,000 particles ran 1.79 x faster on two
-threads, over 8,000 particles 1.19 x (waking the second thread costs a fixed fraction of a
-millisecond). Whole 3D dam break steps, two threads eager against one thread replaying the step graph
-(December 2026, pairs run back to back; this VM's thread wake-ups vary, so the two-thread times
-scatter): 4,096 fluid particles 36.0 / 29.1 against 27.1 / 27.9 ms; 5,832: 55.5 / 56.7 against 39.8 /
-40.4; 6,859: 62.9 / 56.5 / 36.6 / 42.0 against 47.9 / 48.1 / 46.8 / 46.2; 8,000: two threads faster in
-8 of 9 pairs (median 42.1 against 53.6 ms); 10,648: 60.1 / 63.2 against 72.6 / 71.7; 12,167: 58.7 /
-63.0 against 82.9 / 81.6. So scenes of fewer than `MIN_PARALLEL_PARTICLES` particles run in one range.
+Waking a second thread costs a fixed fraction of a millisecond per launch, so small scenes lose by the
+split: scenes of fewer than `MIN_PARALLEL_PARTICLES` particles run in one range (the threshold and the
+measurements behind it: docs/performance.md).
 """
 from __future__ import annotations
 

@@ -1,58 +1,42 @@
 """Particle shifting: nudge the particles towards a uniform arrangement every step.
 
 SPH operators with the h = 4r cubic spline (about 12 neighbours in 2D) are accurate on a regular
-arrangement and degrade quickly on a disordered one: the uncorrected divergence that the pressure
-solve enforces is then wrong even for linear velocity fields and locks part of the flow. A shear flow
-disorders the particles continuously. Shifting (Xu, Stansby & Laurence 2009; Lind et al. 2012; the
-transport velocity of Adami, Hu & Adams 2013 does the same through a background pressure) moves every
-particle down the gradient of its density sum, with the velocity-scaled coefficient of Skillen et
-al. (2013) (Lind et al. 2012 used a fixed multiple of h^2 per step) and the step's largest speed
+arrangement and degrade on a disordered one, and a shear flow disorders the particles continuously.
+Shifting (Xu, Stansby & Laurence 2009; Lind et al. 2012; the transport velocity of Adami, Hu & Adams
+2013 does the same through a background pressure) moves every particle down the gradient of its
+density sum, with the velocity-scaled coefficient of Skillen et al. (2013):
 
     dx_i = -A h |v|_max dt grad C_i,   grad C_i = (sum_j m_j gradW_ij + sum_b psi_b gradW_ib) / rho0   [1/m],
 
-with C_i = rho_i / rho0 (grad C_i is zero on a uniform lattice and points to where particles crowd;
-moving down it is what the density solve wants too), the dimensionless strength A (the scene's
-`fluid.shifting`, 0..6), the step's largest fluid speed |v|_max and the step dt, clamped to
-|dx_i| <= 0.1 (2r) per step (0.1 (2r) / passes per pass). The shift is an explicit diffusion of C,
-stable per pass for a factor A |v|_max dt / h <= 0.06, so a step that asks for more shifts in several
-passes (at most 8, each at the pair data and density of the positions the previous pass left;
-beyond 8 x 0.06 the step's shift is capped). Linearised about the h = 4r lattice, a shift pass
-s = A h |v|_max dt [m^2] multiplies a position perturbation's Fourier mode by 1 - s lambda, with
-lambda_max h^2 = 16.0 (2D) and 17.0 (3D) (alternate lattice planes moving against each other along
-their normal), so s / h^2 <= 0.06 relaxes every 2D mode without overshoot (s lambda_max = 0.96; in 3D
-1.02, a 2 % overshoot of the stiffest mode) and 0.125 (2D) / 0.117 (3D) is the stability limit.
-Measured in the lid-driven cavity (one pass per step): 0.06 and 0.09 per step ran for 20..30 s at
-Re = 100; at Re = 1000 (dt = 0.005 s) 0.19 blew up within 0.4 s and 0.1 within 1.3 s, while 0.06
-ran (tests/test_shifting.py runs it). A later pass keeps the step's pairs and recomputes x_ij, W_ij and
-gradW_ij from the moved positions: a step moves a particle by at most 0.05 h, so a pair it brings
-within h ends beyond 0.9 h, where W <= 0.002 W(0), and is left out until the next step's neighbour
-search. Scaling with |v|_max dt makes the shift per unit time independent of the step size: a
-step-count form (dx = -s h^2 grad C) shifted 4 x more per second at 100 x 100 than at 50 x 50 in the
-viscosity-limited cavity and doubled the velocity noise the pressure solve makes of
-it (measured). A fluid at rest is not shifted. The particle carries its velocity to the new place to
-first order: v_i <- v_i + G_i dx_i, G_i the kernel-gradient-corrected velocity gradient, so a linear
-flow is left unchanged away from walls. At Re = 1000 (lid-driven cavity, nu = 0.001) a strong shift (A = 2 at
-dt = 1.2 ms) drives the first row under the lid past the lid speed (2.3 x at 1 s) and blows the run
-up at 1.2 s: each step adds G_i dx_i, and the pressure solve moves the particle back without undoing
-it, with too little viscosity to damp the gain; A = 0.7 at dt = 5 ms runs. Bounding the carried
-velocity by the neighbours' range (per component, or in speed) stopped that, but clipped the carry of
-3..13 % of the particles every step at Re = 100 (the local extrema of the velocity noise) and took the
-Re = 100 cavity's u error from 0.0094 to 0.0114 / 0.0168 U, so the carry is not bounded. Walls enter G_i at the viscosity's wall velocities (2 v_wall -
-v~_b on no-slip walls, Adami et al. 2012; v~_b on free-slip ones), recomputed from the step's
-corrected velocity; next to a wall a linear flow is then carried to within the Shepard extrapolation
-error (tests/test_shifting.py). Mass, and with it the density sum,
-moves with the particle.
+C_i = rho_i / rho0 (grad C_i is zero on a uniform lattice and points to where particles crowd), A the
+scene's `fluid.shifting` (0..6), |v|_max the step's largest fluid speed, dt the step [s]. Scaling with
+|v|_max dt makes the shift per unit time independent of the step size, and a fluid at rest is not
+shifted. Each pass is clamped to |dx_i| <= 0.1 (2r) / passes.
 
-Free surfaces: a particle whose kernel support is cut by a free surface would be pushed out of the
-fluid, so particles with rho_i < `surface_threshold` rho0 (0.95: about the first two rows under a free
-surface) are not shifted. Near a free surface the arrangement therefore stays as the pressure solve leaves it.
+Stability: the shift is an explicit diffusion of C. Linearised about the h = 4r lattice, a pass of
+strength s = A h |v|_max dt [m^2] multiplies a position mode by 1 - s lambda with lambda_max h^2 = 16.0
+(2D) / 17.0 (3D), so s / h^2 <= MAX_STEP_FACTOR = 0.06 relaxes every mode without overshoot. A step that
+asks for more shifts in several passes (at most MAX_PASSES), each at the pair data and density of the
+positions the previous pass left (pairs kept: a step moves a particle by at most 0.05 h, so a pair
+brought within h ends beyond 0.9 h, where W <= 0.002 W(0)).
 
-Compressions: in a simulation the pressure solve of the same step has already set the velocities
-that remove a compression, and a shift down the same gradient removes it a second time. So the
-simulation also leaves particles with rho_i > `compression_threshold` rho0 (1.05 there; unlimited for
-shifting on its own) to the pressure solve. Measured: a start-up at a lattice that does not fit the
-cavity (r = 0.015 m, 33.3 spacings) overshot to +38 % within 4 steps at A = 2 without the threshold; with
-it the peak was +10 %, and +5 % after 5 steps (tests/test_shipped_scenes.py); in the steady cavity no particle comes near it.
+Velocity carried to the new place to first order: v_i <- v_i + G_i dx_i with G_i the
+kernel-gradient-corrected velocity gradient, so a linear flow is unchanged away from walls. Walls
+enter G_i at the viscosity's wall velocities (2 v_wall - v~_b on no-slip walls, Adami et al. 2012;
+v~_b on free-slip ones). The carry is not bounded by the neighbours' velocity range: such a bound
+clipped 3..13 % of the particles every step in the Re = 100 cavity and doubled its profile error. At
+low viscosity a strong shift can pump the first row under a sliding lid past the lid speed (the
+Re = 1000 cavity needs A <= 0.7 at dt = 5 ms; tests/test_shifting.py). Mass, and with it the density
+sum, moves with the particle.
+
+Free surfaces: particles with rho_i < `surface_threshold` rho0 (0.95: about the first two rows under a
+free surface) are not shifted, so nothing is pushed out of the fluid; near a free surface the
+arrangement stays as the pressure solve leaves it.
+
+Compressions: a particle with rho_i > `compression_threshold` rho0 (1.05 in a simulation) is left to the
+pressure solve of the same step, which already removes that compression; shifting it as well removes it
+twice (a start-up lattice that does not fit its container overshot to +38 % without the threshold,
++10 % with it; tests/test_shipped_scenes.py).
 """
 from __future__ import annotations
 

@@ -4,9 +4,8 @@ One implementation serves 2D and 3D: 2D runs in the z = 0 plane with vec3 data a
 normalisation (computed once on the host by `kernel_params`) depends on the dimension.
 
 Loops over a particle's CSR pairs are `while n < n_end` loops throughout the package: Warp's CPU code
-for `for n in range(a, b)` with run-time bounds keeps a general range iterator, and a pair pass over
-the 3D dam break's 205,000 pairs ran 0.99 ms instead of 1.45 ms as a while loop (the DFSPH
-correction; a whole step 55.3 instead of 66.2 ms, `scripts/benchmark.py --radius 0.025`).
+for `for n in range(a, b)` with run-time bounds keeps a general range iterator, which costs about a
+third of a pair pass (docs/performance.md).
 """
 from __future__ import annotations
 
