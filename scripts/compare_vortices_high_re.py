@@ -1,0 +1,160 @@
+#!/usr/bin/env python3
+"""The seed's comparison where the methods should differ: the lid-driven cavity at high Reynolds number.
+
+Runs scenes/lid_driven_cavity_re1000_2d.toml with nu = --nu (default 1e-4: Re = 10,000) at --n x --n
+particles for classical SPH, vorticity confinement and the micropolar model at two or three transfer
+coefficients, every column with the same XSPH (0.02) and shifting, and prints per method:
+- kinetic energy and enstrophy at the end and their time means over the second half,
+- the number of vortex cores: connected regions of the Okubo-Weiss parameter
+  W = s_n^2 + s_s^2 - omega^2 (s_n = du/dx - dv/dy, s_s = dv/dx + du/dy, omega = dv/dx - du/dy, from the
+  velocity interpolated on a grid of spacing 2r) below -0.2 std(W) (Isern-Fontanet et al. 2003), of at
+  least 4 grid cells, farther than h from the walls,
+and writes a figure with the vorticity fields side by side (--figure, needs the `plot` extra).
+
+  python scripts/compare_vortices_high_re.py --n 100 --end-time 10 --figure scripts/results/cavity_high_re.png
+  python scripts/compare_vortices_high_re.py --n 200 --end-time 20    # the seed's resolution (hours on 2 cores)
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+import warpsph  # noqa: E402
+from warpsph.errors import WarpsphError  # noqa: E402
+from warpsph.sampling import interpolate  # noqa: E402
+
+XSPH = "fluid.xsph=0.02"
+METHODS = {
+    "classical": [],
+    "confinement": ['fluid.vorticity="confinement"', "fluid.confinement.epsilon=0.01"],
+    "micropolar nu_t 0.001": ['fluid.vorticity="micropolar"', "fluid.micropolar.transfer_coefficient=0.001",
+                              "fluid.micropolar.inverse_microinertia=0.5", "fluid.micropolar.angular_xsph=0.05"],
+    "micropolar nu_t 0.005": ['fluid.vorticity="micropolar"', "fluid.micropolar.transfer_coefficient=0.005",
+                              "fluid.micropolar.inverse_microinertia=0.5", "fluid.micropolar.angular_xsph=0.05"],
+}
+
+
+def velocity_grid(sim, spacing: float):
+    """(g, U, V): u and v on the grid g x g of the unit square, first-order MLS interpolation."""
+    f = sim.fluid_numpy()
+    g = np.arange(0.5 * spacing, 1.0, spacing)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    pts = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    kw = dict(mass=f["mass"], density=f["density"], h=sim.model.support_radius, dimension=2, order=1)
+    u = interpolate(pts, f["position"], f["velocity"][:, 0], **kw).reshape(X.shape)
+    v = interpolate(pts, f["position"], f["velocity"][:, 1], **kw).reshape(X.shape)
+    return g, np.nan_to_num(u), np.nan_to_num(v)
+
+
+def label_regions(mask: np.ndarray) -> list[int]:
+    """Sizes of the 4-connected regions of a boolean grid (a flood fill; no scipy)."""
+    seen = np.zeros_like(mask, dtype=bool)
+    sizes = []
+    nx, ny = mask.shape
+    for i0, j0 in zip(*np.nonzero(mask)):
+        if seen[i0, j0]:
+            continue
+        stack, size = [(i0, j0)], 0
+        seen[i0, j0] = True
+        while stack:
+            i, j = stack.pop()
+            size += 1
+            for a, b in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+                if 0 <= a < nx and 0 <= b < ny and mask[a, b] and not seen[a, b]:
+                    seen[a, b] = True
+                    stack.append((a, b))
+        sizes.append(size)
+    return sizes
+
+
+def vortex_cores(sim) -> tuple[int, np.ndarray, np.ndarray]:
+    """(count, grid, vorticity grid) of Okubo-Weiss vortex cores (module docstring)."""
+    spacing = sim.model.spacing
+    g, u, v = velocity_grid(sim, spacing)
+    du_dx, du_dy = np.gradient(u, spacing)
+    dv_dx, dv_dy = np.gradient(v, spacing)
+    sn, ss, omega = du_dx - dv_dy, dv_dx + du_dy, dv_dx - du_dy
+    w = sn**2 + ss**2 - omega**2
+    h = sim.model.support_radius
+    inner = (g[:, None] > h) & (g[:, None] < 1 - h) & (g[None, :] > h) & (g[None, :] < 1 - h)
+    core = inner & (w < -0.2 * w[inner].std())
+    return sum(1 for s in label_regions(core) if s >= 4), g, omega
+
+
+def run(name: str, overrides: list[str], args) -> dict:
+    scene = warpsph.load_scene(ROOT / "scenes" / "lid_driven_cavity_re1000_2d.toml",
+                               overrides=[f"simulation.particle_radius={0.5 / args.n!r}", f"fluid.viscosity={args.nu!r}",
+                                          f"simulation.end_time={args.end_time!r}", XSPH, *overrides, *args.set])
+    sim = warpsph.Simulation(scene)
+    t0 = time.perf_counter()
+    sim.run()
+    wall = time.perf_counter() - t0
+    d = sim.frame_diagnostics
+    half = [row for row in d if row["time"] >= 0.5 * args.end_time]
+    cores, g, omega = vortex_cores(sim)
+    return {"name": name, "ke": d[-1]["kinetic_energy"], "enstrophy": d[-1]["enstrophy"],
+            "ke_mean": float(np.mean([r["kinetic_energy"] for r in half])), "enstrophy_mean": float(np.mean([r["enstrophy"] for r in half])),
+            "cores": cores, "grid": g, "omega": omega, "wall": wall, "steps": sim.step_count}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=100, help="particles per side (default 100)")
+    ap.add_argument("--nu", type=float, default=1e-4, help="kinematic viscosity [m^2/s] (default 1e-4: Re = 10,000)")
+    ap.add_argument("--end-time", type=float, default=10.0)
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--figure")
+    ap.add_argument("--csv", help="append the figures to this results CSV")
+    args = ap.parse_args()
+    rows = []
+    try:
+        for name in args.methods:
+            rows.append(run(name, METHODS[name], args))
+            r = rows[-1]
+            print(f"{name}: {r['steps']} steps in {r['wall']:.0f} s wall", flush=True)
+    except WarpsphError as e:
+        print(f"compare_vortices_high_re.py: error: {e}", file=sys.stderr)
+        return 2
+    base = rows[0] if rows[0]["name"] == "classical" else None
+    print(f"\nLid-driven cavity, Re = {1 / args.nu:g} ({args.n} x {args.n}, t = {args.end_time:g} s, XSPH 0.02 in every column)\n")
+    print("| method | KE [J] | KE mean, 2nd half | enstrophy | enstrophy mean, 2nd half | vortex cores (Okubo-Weiss) | enstrophy vs classical |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        gain = f"{r['enstrophy_mean'] / base['enstrophy_mean']:.2f} x" if base else ""
+        print(f"| {r['name']} | {r['ke']:.3f} | {r['ke_mean']:.3f} | {r['enstrophy']:.1f} | {r['enstrophy_mean']:.1f} | {r['cores']} | {gain} |")
+    if args.csv:
+        from resultlog import append_rows
+
+        append_rows(args.csv, [{"case": f"cavity_re{1 / args.nu:g}_{args.n}x{args.n}_{r['name'].replace(' ', '_')}", "figure": k, "value": r[k]}
+                               for r in rows for k in ("ke_mean", "enstrophy_mean", "cores")],
+                    command="python scripts/compare_vortices_high_re.py " + " ".join(sys.argv[1:]))
+    if args.figure:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, len(rows), figsize=(3.6 * len(rows), 3.8), constrained_layout=True)
+        for ax, r in zip(np.atleast_1d(axes), rows):
+            lim = 3.0 * np.std(r["omega"])
+            im = ax.imshow(r["omega"].T, origin="lower", extent=(0, 1, 0, 1), cmap="RdBu_r", vmin=-lim, vmax=lim)
+            ax.set_title(f"{r['name']}\n{r['cores']} vortex cores")
+            ax.set_xticks([])
+            ax.set_yticks([])
+        fig.colorbar(im, ax=axes, label="vorticity [1/s]", shrink=0.8)
+        fig.savefig(args.figure, dpi=110)
+        print(f"wrote {args.figure}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
