@@ -138,6 +138,16 @@ def test_a_run_that_fails_before_its_first_frame_leaves_no_reserved_file(tiny, c
     assert sorted(os.listdir(tiny)) == ["tiny.toml"]
 
 
+def test_a_scene_that_cannot_be_built_is_one_line_even_when_the_output_name_is_taken(tiny, capsys):
+    """The free-name notice comes once the run has started: an oversized scene with run.usdc taken prints
+    its error alone (one line), and leaves run.usdc as it was and no run.1 files."""
+    (tiny / "run.usdc").write_text("mine")
+    assert cli(["run", "tiny.toml", "-q", "-o", "run.usdc", "--set", "simulation.particle_radius=1e-5"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("warpsph: error: ") and "particle_radius" in err[0]
+    assert sorted(os.listdir(tiny)) == ["run.usdc", "tiny.toml"] and (tiny / "run.usdc").read_text() == "mine"
+
+
 def dead_pid():
     p = subprocess.Popen([sys.executable, "-c", "pass"])
     p.wait()

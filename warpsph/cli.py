@@ -100,6 +100,7 @@ class Outputs:
     usd: Path
     csv: Path | None
     created: tuple = ()
+    notice: str = ""  # "warpsph: x exists; writing x.1 instead ...", said once the run has started
 
     def release_unused(self) -> None:
         """Remove the reserved files that are still the empty placeholders created for this run."""
@@ -174,12 +175,13 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
         if csv_id is None:
             Outputs(usd, None, ((usd, usd_id),)).release_unused()
             continue
+        notice = ""
         if k:
             first = [path] + ([diagnostics_path(path)] if csv is not None else [])
-            taken = " and ".join(str(p) for p in first if p.exists()) or str(path)
-            print(f"warpsph: {taken} exists; writing {usd}" + (f" and {csv}" if csv is not None else "")
-                  + " instead (--overwrite replaces it)", file=sys.stderr)
-        return Outputs(usd, csv, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()))
+            existing = [str(p) for p in first if p.exists()] or [str(path)]
+            notice = (f"warpsph: {' and '.join(existing)} {'exist' if len(existing) > 1 else 'exists'}; writing {usd}"
+                      + (f" and {csv}" if csv is not None else "") + " instead (--overwrite replaces it)")
+        return Outputs(usd, csv, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()), notice)
     raise _output_error(text, "no free name: name.1 to name.9999 exist")
 
 
@@ -228,17 +230,19 @@ def cmd_run(args) -> int:
     scene = _load(args)
     outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite)
     try:
-        return _run(args, scene, outputs.usd)
+        return _run(args, scene, outputs.usd, outputs.notice)
     finally:
         outputs.release_unused()  # a run that failed before its first frame leaves no file
 
 
-def _run(args, scene, output: Path) -> int:
+def _run(args, scene, output: Path, notice: str = "") -> int:
     from .simulation import Simulation
 
     sim = Simulation(scene, device=args.device, graph=args.graph)
     if args.resume:
         sim.load_checkpoint(args.resume)
+    if notice:  # after the set-up, so that a scene that cannot be built is one line, the error
+        print(notice, file=sys.stderr)
     end = scene.simulation.end_time
     bar = None
     progress = None
