@@ -116,10 +116,12 @@ def test_round_trip(tmp_path, suffix):
         assert pv and pv.GetInterpolation() == UsdGeom.Tokens.vertex
         assert pv.GetTypeName() == type_name
         assert list(pv.GetAttr().GetTimeSamples()) == list(range(len(frames)))
+    # widths: one constant value 2r, authored once (not per frame)
+    assert fluid.GetWidthsInterpolation() == UsdGeom.Tokens.constant
+    assert fluid.GetWidthsAttr().GetNumTimeSamples() == 0
+    assert list(fluid.GetWidthsAttr().Get()) == pytest.approx([2 * RADIUS])
     for i, fr in enumerate(frames):
         n = len(fr["ids"])
-        widths = fluid.GetWidthsAttr().Get(i)
-        assert len(widths) == n and all(w == pytest.approx(2 * RADIUS) for w in widths)
         if n:
             ext = np.array(fluid.GetExtentAttr().Get(i))
             p = np.asarray(fr["positions"], np.float32)

@@ -25,7 +25,7 @@ from .boundary.motion import PRIMITIVES, axis_angle_matrix, rotation_vector
 from .errors import SceneError
 from .forces import VORTICITY_METHODS
 from .forces.viscosity import VISCOSITY_OPERATORS
-from .params import Param
+from .params import Param, defaults
 from .solvers import SOLVERS
 from .solvers.dfsph import TENSION_RELAXATION
 
@@ -154,7 +154,20 @@ OUTPUT = (
     Param("format", "str", "usdc", doc="USD encoding", choices=("usdc", "usda")),
     Param("boundary_particles", "bool", False, doc="also write boundary particles as Points (debugging)"),
     Param("diagnostics", "bool", True, doc="write <output stem>.diagnostics.csv"),
+    Param("color_by", "str", "none", doc="particle displayColor: 'none' (one blue), or a per-particle colour map of "
+          "'speed' or 'vorticityMagnitude' (blue -> red, 0 to color_max)", choices=("none", "speed", "vorticityMagnitude")),
+    Param("color_max", "float", 0.0, 0.0, None, "m/s or 1/s", "top of the colour map; 0 = the largest value of the frames so far"),
 )
+
+SURFACE = (
+    Param("smoothing_length", "float", 2.0, 0.5, 10.0, "r", "SPH smoothing length of the colour field, in particle radii"),
+    Param("cube_size", "float", 0.5, 0.05, 4.0, "r", "marching-cubes cell size, in particle radii (`warpsph surface --resolution`)"),
+    Param("iso_threshold", "float", 0.6, 0.01, 2.0, "1", "colour-field level of the surface (1 = the rest density)"),
+    Param("smoothing_iterations", "int", 0, 0, 500, "", "weighted Laplacian mesh smoothing passes (0 = none)"),
+    Param("decimate", "bool", False, doc="remove marching-cubes 'barnacles' (barnacle decimation) before smoothing"),
+)
+"""[output.surface]: the surface reconstruction of `warpsph surface` (pysplashsurf). The defaults give a
+watertight mesh within 10 % of the particles' volume N (2r)^3 (tests/test_surface.py)."""
 
 SECTIONS = {"simulation": SIMULATION, "domain": DOMAIN, "solver": SOLVER, "fluid": MATERIAL,
             "fluid_blocks": FLUID_BLOCK, "walls": WALL, "obstacles": OBSTACLE, "output": OUTPUT}
@@ -253,6 +266,9 @@ class OutputConfig:
     format: str
     boundary_particles: bool
     diagnostics: bool
+    color_by: str = "none"
+    color_max: float = 0.0
+    surface: dict = field(default_factory=lambda: defaults(SURFACE))
 
 
 @dataclass
@@ -673,12 +689,18 @@ def parse_scene(data: dict, path=None) -> Scene:
     blocks = _parse_blocks(ctx, data, sim.particle_radius)
     walls = _parse_walls(ctx, data)
     obstacles = _parse_obstacles(ctx, data, {w.name for w in walls}, sim.particle_radius)
-    output = OutputConfig(**_read_table(ctx, _section(ctx, data, "output"), OUTPUT, "output"))
+    output = _parse_output(ctx, _section(ctx, data, "output"))
     domain = _resolve_domain(ctx, domain, sim, blocks, walls, obstacles)
     _check_resolution(ctx, sim.particle_radius, domain)
     _check_geometry(ctx, domain, blocks, walls)
     return Scene(Path(path) if path is not None else None, sim, domain, solver, fluid, blocks, walls,
                  output, copy.deepcopy(data), obstacles)
+
+
+def _parse_output(ctx, raw: dict) -> OutputConfig:
+    v = _read_table(ctx, raw, OUTPUT, "output", extra=("surface",))
+    v["surface"] = _read_table(ctx, _section(ctx, raw, "surface"), SURFACE, "output.surface")
+    return OutputConfig(**v)
 
 
 def _parse_simulation(ctx, raw: dict) -> SimulationConfig:
@@ -1052,6 +1074,11 @@ def scene_reference() -> str:
                     "relative to the placed shape, interpolated linearly (offsets) and by slerp (rotations); the "
                     "obstacle holds the first pose before it and the last after it. At least two keys.", ""]
             out += _md_table("obstacles.keyframes", KEYFRAME)
+        if name == "output":
+            out += ["### `[output.surface]`", "", "Surface reconstruction by `warpsph surface` (pysplashsurf, the "
+                    "`surface` extra; docs/surfaces.md). The particle file records this table, so `warpsph surface "
+                    "RUN.usdc` uses it; the command's flags override it.", ""]
+            out += _md_table("output.surface", SURFACE)
     for name, cls in SOLVERS.items():
         out += [f"### `[solver]` name = \"{name}\"", "", (cls.__doc__ or "").strip(), ""]
         out += _md_table("solver", cls.PARAMETERS) if cls.PARAMETERS else ["No options.", ""]
@@ -1062,5 +1089,5 @@ def scene_reference() -> str:
 
 
 __all__ = ["Scene", "SimulationConfig", "DomainConfig", "SolverConfig", "MaterialConfig", "FluidBlock",
-           "WallConfig", "OutputConfig", "load_scene", "parse_scene", "apply_overrides", "scene_reference",
+           "WallConfig", "OutputConfig", "SURFACE", "load_scene", "parse_scene", "apply_overrides", "scene_reference",
            "wall_inner_box", "SECTIONS"]

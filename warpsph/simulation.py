@@ -396,7 +396,9 @@ class Simulation:
                 diag_writer = DiagnosticsWriter(diag_path)
                 summary.diagnostics_path = str(diag_path)
             writer = UsdWriter(output, fps=fps, dimension=self.model.dimension, fluid_name=self.scene.fluid.name,
-                               particle_radius=self.model.particle_radius, ascii=ascii)
+                               particle_radius=self.model.particle_radius, ascii=ascii,
+                               metadata={"warpsph:surface": dict(self.scene.output.surface)},
+                               color_by=self.scene.output.color_by, color_max=self.scene.output.color_max)
             self._write_walls(writer)
         except BaseException as e:
             self._discard_outputs(writer, diag_writer, output)

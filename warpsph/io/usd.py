@@ -98,9 +98,9 @@ import time
 import warnings
 
 import numpy as np
-from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdPhysics, Vt
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdPhysics, UsdShade, Vt
 
-__all__ = ["UsdWriter", "read_frames", "WALL_FACES"]
+__all__ = ["UsdWriter", "read_frames", "WALL_FACES", "MATERIALS", "define_materials", "bind_material", "colormap"]
 
 WALL_FACES = ("-x", "+x", "-y", "+y", "-z", "+z")
 
@@ -118,6 +118,56 @@ _SAMPLE_LIST_BYTES = 16  # per frame and time-sampled attribute in a crate save:
 _MERGE_GARBAGE_SHARE = 0.1  # the merge at close saves often enough to keep its garbage near this share
 _PUBLISHED_CLIP = re.compile(r"(static|chunk-\d+)\.usdc\Z")  # the files in <path>.clips/ a main layer reads
 _seq = itertools.count()
+
+
+# --------------------------------------------------------------------------- materials
+
+MATERIALS = {
+    # name: UsdPreviewSurface inputs. Water: clear, tinted blue, IOR 1.33 (UsdPreviewSurface has no
+    # transmission input: a low opacity is how Blender, usdview (Storm) and Omniverse show it see-through)
+    "water": {"diffuseColor": (0.55, 0.75, 0.95), "opacity": 0.35, "ior": 1.33, "roughness": 0.02,
+              "metallic": 0.0, "specularColor": (1.0, 1.0, 1.0), "useSpecularWorkflow": 0},
+    "glass": {"diffuseColor": (0.85, 0.9, 0.92), "opacity": 0.2, "ior": 1.5, "roughness": 0.05, "metallic": 0.0},
+    "matte": {"diffuseColor": (0.6, 0.6, 0.6), "opacity": 1.0, "ior": 1.5, "roughness": 0.8, "metallic": 0.0},
+}
+"""UsdPreviewSurface inputs of the materials under /World/Looks: water (fluid points, surface mesh),
+glass (containers: walls and meshes holding fluid inside), matte (solid walls and obstacles)."""
+
+
+def define_materials(stage) -> dict:
+    """Define /World/Looks/{Water,Glass,Matte} (UsdPreviewSurface) on `stage`; name -> UsdShade.Material."""
+    UsdGeom.Scope.Define(stage, "/World/Looks")
+    out = {}
+    for name, inputs in MATERIALS.items():
+        path = f"/World/Looks/{name.capitalize()}"
+        mat = UsdShade.Material.Define(stage, path)
+        shader = UsdShade.Shader.Define(stage, path + "/PreviewSurface")
+        shader.CreateIdAttr("UsdPreviewSurface")
+        for key, value in inputs.items():
+            if isinstance(value, tuple):
+                shader.CreateInput(key, Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*value))
+            elif isinstance(value, int):
+                shader.CreateInput(key, Sdf.ValueTypeNames.Int).Set(value)
+            else:
+                shader.CreateInput(key, Sdf.ValueTypeNames.Float).Set(float(value))
+        mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+        out[name] = mat
+    return out
+
+
+def bind_material(prim, material) -> None:
+    """Bind `material` to `prim` (UsdShade.MaterialBindingAPI, applied)."""
+    UsdShade.MaterialBindingAPI.Apply(prim).Bind(material)
+
+
+def colormap(values, vmax: float) -> np.ndarray:
+    """Blue -> cyan -> yellow -> red colours (N, 3) for values (N,) on [0, vmax] (clamped)."""
+    x = np.clip(np.asarray(values, dtype=np.float64) / max(float(vmax), 1e-30), 0.0, 1.0)
+    stops = np.array([[0.1, 0.25, 0.9], [0.1, 0.85, 0.95], [0.95, 0.9, 0.15], [0.9, 0.15, 0.1]])
+    s = x * (len(stops) - 1)
+    i = np.minimum(s.astype(int), len(stops) - 2)
+    w = (s - i)[:, None]
+    return ((1 - w) * stops[i] + w * stops[i + 1]).astype(np.float32)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -424,8 +474,17 @@ class UsdWriter:
         fluid_name: str = "Fluid",
         particle_radius: float,
         ascii: bool | None = None,
+        metadata: dict | None = None,
+        color_by: str = "none",
+        color_max: float = 0.0,
     ):
+        """`metadata`: extra customLayerData entries (e.g. "warpsph:surface", the scene's [output.surface]);
+        `color_by`: "none" (one displayColor), "speed" or a scalar primvar's name (e.g. "vorticityMagnitude")
+        mapped per particle by :func:`colormap` on [0, color_max] (0: the largest value so far)."""
         self.path = pathlib.Path(path)
+        self._color_by, self._color_max = str(color_by), float(color_max)
+        self._color_seen = 0.0
+        self._metadata = dict(metadata or {})
         suffix = self.path.suffix.lower()
         if suffix == ".usda":
             if ascii is False:
@@ -544,6 +603,7 @@ class UsdWriter:
         self._layer.customLayerData = {
             "warpsph:dimension": self.dimension,
             "warpsph:particleRadius": self.particle_radius,
+            **self._metadata,
         }
         wp = world.GetPrim()
         for attr_name, type_name, value in [
@@ -557,11 +617,17 @@ class UsdWriter:
         self._fluid.CreatePointsAttr()
         self._fluid.CreateVelocitiesAttr()
         self._fluid.CreateIdsAttr()
-        self._fluid.CreateWidthsAttr()
-        self._fluid.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
+        # every particle has the same width 2r: authored once, constant, not per frame
+        self._fluid.CreateWidthsAttr(Vt.FloatArray([2.0 * self.particle_radius]))
+        self._fluid.SetWidthsInterpolation(UsdGeom.Tokens.constant)
         self._fluid.CreateExtentAttr()
-        self._fluid.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.15, 0.45, 0.9)]))
+        if self._color_by == "none":
+            self._fluid.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.15, 0.45, 0.9)]))
+        else:  # time-sampled per particle (write_frame)
+            self._fluid.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
         self._primvars_api = UsdGeom.PrimvarsAPI(self._fluid)
+        self._looks = define_materials(st)
+        bind_material(self._fluid.GetPrim(), self._looks["water"])
 
     def _check_open(self):
         if self._closed:
@@ -617,6 +683,7 @@ class UsdWriter:
         mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*lo), Gf.Vec3f(*hi)]))
         mesh.CreateDisplayColorAttr(Vt.Vec3fArray([_GREY]))
         mesh.CreateDisplayOpacityAttr(Vt.FloatArray([_CONTAINER_OPACITY if inside else 1.0]))
+        bind_material(mesh.GetPrim(), self._looks["glass" if inside else "matte"])
         prim = mesh.GetPrim()
         prim.CreateAttribute("warpsph:velocity", Sdf.ValueTypeNames.Float3, custom=True).Set(
             Gf.Vec3f(*_vec3(velocity, "velocity"))
@@ -646,6 +713,7 @@ class UsdWriter:
         mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, v.min(axis=0))), Gf.Vec3f(*map(float, v.max(axis=0)))]))
         mesh.CreateDisplayColorAttr(Vt.Vec3fArray([_GREY]))
         mesh.CreateDisplayOpacityAttr(Vt.FloatArray([_CONTAINER_OPACITY if inside else 1.0]))
+        bind_material(mesh.GetPrim(), self._looks["glass" if inside else "matte"])
         mesh.GetPrim().CreateAttribute("warpsph:inside", Sdf.ValueTypeNames.Bool, custom=True).Set(bool(inside))
 
     def set_obstacle_transform(self, name: str, frame: int, matrix) -> None:
@@ -689,7 +757,6 @@ class UsdWriter:
         vel = _as_vec3f_array(velocities, n, "velocities")
         idv = _as_int64_array(ids, n, "ids")
         extent = _extent(np.asarray(pos, dtype=np.float32), self.particle_radius)
-        widths = Vt.FloatArray(n, 2.0 * self.particle_radius) if n else Vt.FloatArray()
 
         # validate/convert every primvar before authoring anything
         pv_values = {}
@@ -709,8 +776,9 @@ class UsdWriter:
         self._set(f.GetPointsAttr(), pts, frame)
         self._set(f.GetVelocitiesAttr(), vel, frame)
         self._set(f.GetIdsAttr(), idv, frame)
-        self._set(f.GetWidthsAttr(), widths, frame)
         self._set(f.GetExtentAttr(), extent, frame)
+        if self._color_by != "none":
+            self._set(f.GetDisplayColorAttr(), self._colors(n, velocities, primvars or {}), frame)
         for name, (value, ncomp) in pv_values.items():
             if name not in self._primvars:
                 type_name = Sdf.ValueTypeNames.FloatArray if ncomp == 1 else Sdf.ValueTypeNames.Vector3fArray
@@ -736,6 +804,18 @@ class UsdWriter:
         self._next_frame_bytes = sum(np.asarray(a).nbytes for a in (pos, velocities, ids, *(primvars or {}).values()))
         self._save()
         self._published.add(frame)
+
+    def _colors(self, n, velocities, primvars):
+        """displayColor (n colours) of this frame by `color_by` (speed: |velocity| [m/s])."""
+        if self._color_by == "speed":
+            v = np.linalg.norm(np.asarray(velocities, dtype=np.float64).reshape(n, 3), axis=1)
+        elif self._color_by in primvars and np.asarray(primvars[self._color_by]).ndim == 1:
+            v = np.asarray(primvars[self._color_by], dtype=np.float64)
+        else:
+            raise ValueError(f"color_by {self._color_by!r}: no scalar primvar of that name in this frame")
+        if n:
+            self._color_seen = max(self._color_seen, float(np.max(v)))
+        return _as_vec3f_array(colormap(v, self._color_max or self._color_seen), n, "displayColor")
 
     def _set(self, attr, value, frame):
         """Author a time sample: on the stage for .usda, in the current chunk layer for .usdc."""
