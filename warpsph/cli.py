@@ -73,7 +73,23 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("scene", nargs="?", help="scene file (.toml)")
     info.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
     sub.add_parser("scenes", help="list the scenes shipped with warpsph")
+    _add_surface_parser(sub)
     return p
+
+
+def _add_surface_parser(sub) -> None:
+    surf = sub.add_parser("surface", help="reconstruct a surface mesh per frame of a run (pysplashsurf; the 'surface' extra)")
+    surf.add_argument("input", metavar="RUN.usdc", help="particle file written by `warpsph run`")
+    surf.add_argument("--output", "-o", help="surface layer (.usdc/.usda; default: RUN.surface.usdc); it sublayers the particle file")
+    surf.add_argument("--frames", metavar="A:B", help="frame numbers A to B, both included (either may be left out), or one frame N")
+    surf.add_argument("--resolution", type=_positive_float("--resolution"), metavar="CUBE",
+                      help="marching-cubes cell size in particle radii (output.surface.cube_size; default: as recorded in the run, else 0.5)")
+    surf.add_argument("--smoothing-length", type=_positive_float("--smoothing-length"), metavar="H",
+                      help="kernel smoothing length in particle radii (output.surface.smoothing_length)")
+    surf.add_argument("--iso-threshold", type=_positive_float("--iso-threshold"), metavar="C",
+                      help="colour-field level of the surface (output.surface.iso_threshold)")
+    surf.add_argument("--overwrite", action="store_true", help="replace an existing output file instead of choosing a new name")
+    surf.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
 
 
 def shipped_scenes() -> dict[str, Path]:
@@ -181,6 +197,72 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
                   + " instead (--overwrite replaces it)", file=sys.stderr)
         return Outputs(usd, csv, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()))
     raise _output_error(text, "no free name: name.1 to name.9999 exist")
+
+
+def reserve_file(requested: Path, *, overwrite: bool) -> Outputs:
+    """One output file reserved like reserve_outputs (created empty with O_EXCL; `name.N` when taken;
+    with `overwrite` the name as it is)."""
+    from .io.usd import remove_stale_private_files
+
+    path = Path(requested)
+    if path.is_dir():
+        raise _output_error(path, "is a directory")
+    if not path.parent.is_dir():
+        raise _output_error(path, f"no folder {path.parent}")
+    remove_stale_private_files(path)
+    if overwrite:
+        return Outputs(path, None)
+    for k in range(10000):
+        candidate = path if k == 0 else path.with_name(f"{path.stem}.{k}{path.suffix}")
+        ident = _create_exclusive(candidate)
+        if ident is not None:
+            if k:
+                print(f"warpsph: {path} exists; writing {candidate} instead (--overwrite replaces it)", file=sys.stderr)
+            return Outputs(candidate, None, ((candidate, ident),))
+    raise _output_error(path, "no free name: name.1 to name.9999 exist")
+
+
+def cmd_surface(args) -> int:
+    import time
+
+    import numpy as np
+
+    from .io.surface import SurfaceError, open_particles, parse_frames, write_surface_layer
+
+    particles = open_particles(args.input)
+    frames = parse_frames(args.frames, particles.times, particles.path)
+    params = dict(particles.surface)  # the run's [output.surface], then the flags
+    for key, value in (("cube_size", args.resolution), ("smoothing_length", args.smoothing_length),
+                       ("iso_threshold", args.iso_threshold)):
+        if value is not None:
+            params[key] = value
+    inp = Path(args.input)
+    requested = Path(args.output) if args.output else inp.with_name(f"{inp.stem}.surface.usdc")
+    if requested.suffix not in (".usdc", ".usda", ".usd"):
+        raise _output_error(requested, "the output must end in .usdc, .usda or .usd")
+    if requested.resolve() == inp.resolve():
+        raise SurfaceError(requested, "--output", "is the particle file itself")
+    outputs = reserve_file(requested, overwrite=args.overwrite)
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(frames), unit="frame", file=sys.stderr, dynamic_ncols=True)
+    t0 = time.perf_counter()
+    try:
+        summary = write_surface_layer(particles, outputs.usd, frames=frames, params=params,
+                                      progress=(lambda done, total: bar.update(1)) if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
+        outputs.release_unused()
+    if not args.quiet:
+        ratio = summary.volume_ratio
+        print(f"warpsph: surface: {summary.frames} frames in {time.perf_counter() - t0:.1f} s "
+              f"({summary.seconds_per_frame:.3f} s per frame), {int(np.mean(summary.triangles)) if summary.triangles else 0} "
+              f"triangles per frame, volume / N (2r)^3 {min(ratio):.3f} to {max(ratio):.3f}\n"
+              f"warpsph: wrote {summary.output} (sublayers {particles.path})")
+    return 0
 
 
 def _load(args):
@@ -327,10 +409,10 @@ def _main(argv) -> int:
             args = build_parser().parse_args(argv)
         except SystemExit as e:  # argparse: usage errors (2), --help (0)
             return int(e.code or 0)
-        if args.command in ("run", "info"):
+        if args.command in ("run", "info", "surface"):
             _import_runtime()
     try:
-        return {"run": cmd_run, "info": cmd_info, "scenes": cmd_scenes}[args.command](args)
+        return {"run": cmd_run, "info": cmd_info, "scenes": cmd_scenes, "surface": cmd_surface}[args.command](args)
     except WarpsphError as e:
         print(f"warpsph: error: {e}", file=sys.stderr)
         return 2

@@ -180,6 +180,8 @@ def open_particles(path) -> ParticleFile:
 
 def parse_frames(text: str | None, times: list, path) -> list:
     """The frames of `times` selected by 'A:B' (frame numbers, both included; either may be left out) or 'N'."""
+    if not times:
+        raise SurfaceError(path, "/World", "the particle file holds no frames")
     if text is None:
         return list(times)
     try:
