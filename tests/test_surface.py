@@ -181,3 +181,52 @@ def test_display_color_by_a_primvar(tmp_path, color_by):
     # blue at 0, red at the top of the range (both maps run 0 -> max over the particles here)
     np.testing.assert_allclose(c[0], [0.1, 0.25, 0.9], atol=1e-6)
     np.testing.assert_allclose(c[-1], [0.9, 0.15, 0.1], atol=1e-6)
+
+
+BLOCK_SCENE = """# a resting block
+[simulation]
+dimension = 3
+particle_radius = 0.01
+end_time = 0.025
+fps = 40
+
+[fluid]
+rest_density = 1000.0
+
+[[fluid_blocks]]
+min = [0.0, 0.0, 0.0]
+max = [0.12, 0.12, 0.12]
+
+[[walls]]
+name = "Tank"
+min = [0.0, 0.0, 0.0]
+max = [0.12, 0.3, 0.12]
+faces = ["-x", "+x", "-y", "+z", "-z"]
+
+[output.surface]
+cube_size = 0.8
+"""
+
+
+def test_run_records_the_scene_surface_table_and_surface_uses_it(tmp_path, capsys):
+    scene = tmp_path / "block.toml"
+    scene.write_text(BLOCK_SCENE)
+    assert main(["run", str(scene), "-q", "-o", str(tmp_path / "block.usdc")]) == 0
+    meta = Sdf.Layer.FindOrOpen(str(tmp_path / "block.usdc")).customLayerData["warpsph:surface"]
+    assert meta["cube_size"] == 0.8 and meta["smoothing_length"] == 2.0 and meta["iso_threshold"] == 0.6
+    assert main(["surface", str(tmp_path / "block.usdc"), "-q"]) == 0
+    out = Sdf.Layer.FindOrOpen(str(tmp_path / "block.surface.usdc")).customLayerData["warpsph:surface"]
+    assert out["cube_size"] == 0.8
+    v, t = read_surface(tmp_path / "block.surface.usdc", 1)  # after the first steps, resting
+    tm = trimesh.Trimesh(v, t, process=False)
+    assert tm.is_watertight and abs(tm.volume / particle_volume(216, R) - 1) < 0.1
+
+
+def test_surface_table_is_validated(tmp_path, capsys):
+    scene = tmp_path / "bad.toml"
+    scene.write_text(BLOCK_SCENE.replace("cube_size = 0.8", "cube_size = 0.0"))
+    assert main(["info", str(scene)]) == 2
+    assert "output.surface.cube_size: " in capsys.readouterr().err
+    scene.write_text(BLOCK_SCENE.replace("cube_size = 0.8", "cube = 0.5"))
+    assert main(["info", str(scene)]) == 2
+    assert "output.surface" in capsys.readouterr().err
