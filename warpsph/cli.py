@@ -53,6 +53,9 @@ def _positive_int(flag):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="warpsph", description="SPH fluid simulator on NVIDIA Warp (CPU or CUDA), writing USD animations.")
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"warpsph {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="simulate a scene and write a USD animation")
     run.add_argument("scene", nargs="?", help=f"scene file (.toml); default: the shipped '{DEFAULT_SCENE}' scene")
@@ -74,7 +77,40 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
     sub.add_parser("scenes", help="list the scenes shipped with warpsph")
     _add_surface_parser(sub)
+    _add_preview_parser(sub)
     return p
+
+
+def _add_preview_parser(sub) -> None:
+    pre = sub.add_parser("preview", help="render one frame of a run to a PNG (Warp kernels, CPU or CUDA)")
+    pre.add_argument("input", metavar="RUN.usdc", help="particle file, or with --surface the surface layer of `warpsph surface`")
+    pre.add_argument("--output", "-o", required=True, help="image file (.png)")
+    pre.add_argument("--frame", type=float, metavar="N", help="frame number (default: the last frame)")
+    pre.add_argument("--surface", action="store_true", help="render the surface mesh instead of the particles")
+    pre.add_argument("--width", type=_positive_int("--width"), default=640, help="image width in pixels (default 640)")
+    pre.add_argument("--height", type=_positive_int("--height"), default=480, help="image height in pixels (default 480)")
+    pre.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:N")
+    pre.add_argument("--overwrite", action="store_true", help="replace an existing image instead of choosing a new name")
+    pre.add_argument("--quiet", "-q", action="store_true", help="no summary line")
+
+
+def cmd_preview(args) -> int:
+    from .io.preview import render_file
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".png":
+        raise _output_error(out, "the output must end in .png")
+    outputs = reserve_file(out, overwrite=args.overwrite)
+    try:
+        summary = render_file(args.input, outputs.usd, frame=args.frame, surface=args.surface,
+                              width=args.width, height=args.height, device=args.device)
+    finally:
+        outputs.release_unused()
+    if not args.quiet:
+        what = f"{summary.triangles} triangles" if args.surface else f"{summary.particles} particles"
+        print(f"warpsph: preview: frame {summary.frame:g}, {what}, {args.width} x {args.height} in "
+              f"{summary.seconds:.2f} s; wrote {outputs.usd}")
+    return 0
 
 
 def _add_surface_parser(sub) -> None:
@@ -370,9 +406,23 @@ def _graph_summary(solver, steps: int) -> str:
     return f"step graph: {solver.graph_replays} of {steps} steps replayed ({captures})"
 
 
+def scene_description(path: Path) -> str:
+    """The first comment line of a scene file, without the '#' (empty when it has none)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            for line in f:
+                if line.strip():
+                    return line.strip()[1:].strip().rstrip(",;") if line.lstrip().startswith("#") else ""
+    except OSError:
+        pass
+    return ""
+
+
 def cmd_scenes(args) -> int:
-    for name, path in shipped_scenes().items():
-        print(f"{name}: {path}")
+    scenes = shipped_scenes()
+    width = max((len(n) for n in scenes), default=0)
+    for name, path in scenes.items():
+        print(f"{name:<{width}}  {scene_description(path)}".rstrip())
     return 0
 
 
@@ -409,10 +459,11 @@ def _main(argv) -> int:
             args = build_parser().parse_args(argv)
         except SystemExit as e:  # argparse: usage errors (2), --help (0)
             return int(e.code or 0)
-        if args.command in ("run", "info", "surface"):
+        if args.command in ("run", "info", "surface", "preview"):
             _import_runtime()
     try:
-        return {"run": cmd_run, "info": cmd_info, "scenes": cmd_scenes, "surface": cmd_surface}[args.command](args)
+        return {"run": cmd_run, "info": cmd_info, "scenes": cmd_scenes, "surface": cmd_surface,
+                "preview": cmd_preview}[args.command](args)
     except WarpsphError as e:
         print(f"warpsph: error: {e}", file=sys.stderr)
         return 2

@@ -1,0 +1,93 @@
+"""`warpsph preview` (warpsph/io/preview.py): PNG images of particles and surfaces from Warp kernels."""
+import numpy as np
+import pytest
+
+from warpsph.cli import main
+from warpsph.io.preview import default_camera, read_png, render, write_png
+
+from test_surface import lattice_block, write_particles
+
+
+def test_png_writer_round_trip(tmp_path):
+    img = (np.arange(5 * 7 * 3) % 256).astype(np.uint8).reshape(5, 7, 3)
+    write_png(tmp_path / "x.png", img)
+    data = (tmp_path / "x.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR" and data.endswith(b"IEND\xaeB`\x82")
+    np.testing.assert_array_equal(read_png(tmp_path / "x.png"), img)
+
+
+def test_camera_frames_the_box():
+    cam = default_camera((0, 0, 0), (1, 1, 1), 640, 480)
+    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    d = corners - cam.eye
+    z = d @ cam.forward
+    sx = 320 + cam.focal * (d @ cam.right) / z
+    sy = 240 - cam.focal * (d @ cam.up) / z
+    assert np.all(z > 0) and np.all((sx > 0) & (sx < 640)) and np.all((sy > 0) & (sy < 480))
+
+
+def test_render_particles_and_mesh_draw_where_they_are():
+    """One red particle in front of the camera: red pixels around the image centre only."""
+    cam = default_camera((-1, -1, -1), (1, 1, 1), 64, 48)
+    img = render(cam, floor_y=-1.0, lo=(-1, -1, -1), hi=(1, 1, 1), positions=[[0, 0, 0]], radius=0.3,
+                 colors=[[1.0, 0.0, 0.0]])
+    red = (img[..., 0] > 120) & (img[..., 1] < 60) & (img[..., 2] < 60)
+    ys, xs = np.nonzero(red)
+    assert red.sum() > 30 and abs(xs.mean() - 32) < 3 and abs(ys.mean() - 24) < 3
+    empty = render(cam, floor_y=-1.0, lo=(-1, -1, -1), hi=(1, 1, 1))
+    v = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0, 0.5, 0]], float)
+    tri = render(cam, floor_y=-1.0, lo=(-1, -1, -1), hi=(1, 1, 1), vertices=v, triangles=[[0, 1, 2]])
+    changed = np.any(tri != empty, axis=2)
+    assert changed[24, 32] and not changed[2, 2]
+
+
+def test_preview_command_particles_and_surface(tmp_path, capsys):
+    pos = lattice_block(6, origin=(0.05, 0.0, 0.05))
+    run = write_particles(tmp_path / "run.usdc", [(pos, np.zeros_like(pos)), (pos + [0, 0.01, 0], np.zeros_like(pos))],
+                          color_by="speed")
+    assert main(["preview", str(run), "-o", str(tmp_path / "p.png")]) == 0
+    assert "warpsph: preview: frame 1, 216 particles, 640 x 480 in" in capsys.readouterr().out
+    img = read_png(tmp_path / "p.png")
+    assert img.shape == (480, 640, 3)
+    background = render(default_camera((0, 0, 0), (1, 1, 1), 8, 6), floor_y=0.0, lo=(0, 0, 0), hi=(1, 1, 1))
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200  # shaded spheres, not a flat fill
+    blueish = (img[..., 2].astype(int) - img[..., 0]) > 60
+    assert blueish.sum() > 2000 and background.shape == (6, 8, 3)
+
+    assert main(["surface", str(run), "-q"]) == 0
+    assert main(["preview", str(tmp_path / "run.surface.usdc"), "--surface", "--frame", "0", "-q",
+                 "-o", str(tmp_path / "s.png"), "--width", "320", "--height", "240"]) == 0
+    s = read_png(tmp_path / "s.png")
+    assert s.shape == (240, 320, 3) and ((s[..., 2].astype(int) - s[..., 0]) > 60).sum() > 1000
+    # nothing a user made is overwritten
+    assert main(["preview", str(run), "-q", "-o", str(tmp_path / "p.png")]) == 0
+    assert (tmp_path / "p.1.png").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--frame", "9"], "--frame: no frame 9.0 (the file has frames 0 to 1)"),
+    (["--surface"], "--surface: no surface mesh"),
+    (["-o", "{tmp}/x.jpg"], "--output: the output must end in .png"),
+])
+def test_preview_errors(tmp_path, capsys, argv, message):
+    run = write_particles(tmp_path / "run.usdc", [(lattice_block(3), np.zeros((27, 3)))] * 2, walls=False)
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    if "-o" not in argv:
+        argv += ["-o", str(tmp_path / "x.png")]
+    assert main(["preview", str(run), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("warpsph: error: ") and err.count("\n") == 1 and message in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.usdc"]
+
+
+def test_version_and_scene_list(capsys):
+    import warpsph
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"warpsph {warpsph.__version__}"
+    assert main(["scenes"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    names = [line.split()[0] for line in lines]
+    assert "splash_3d" in names and "dam_break" in names
+    assert all("/" not in line.split()[0] and len(line.split()) > 3 for line in lines)  # names + descriptions
+    assert any(line.startswith("dam_break ") and "3D dam break, the benchmark scene" in line for line in lines)
