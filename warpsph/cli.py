@@ -1,4 +1,4 @@
-"""The `warpsph` command: run a scene, or print its resolved parameters (`info`).
+"""The `warpsph` command: run a scene, run a wedge of its variants (`wedge`, wedge.py), or print its resolved parameters (`info`).
 
 Errors a user can cause print one line (`warpsph: error: <file>: <key>: <reason>`) and exit with status
 2, leaving no file behind. A run stopped by SIGINT (Ctrl-C), SIGTERM or SIGHUP keeps every frame written
@@ -73,6 +73,22 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("scene", nargs="?", help="scene file (.toml)")
     info.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
     sub.add_parser("scenes", help="list the scenes shipped with warpsph")
+    wedge = sub.add_parser("wedge", help="run a scene over the product of parameter values (docs/wedges.md)")
+    wedge.add_argument("scene", help="scene file (.toml) or the name of a shipped scene")
+    wedge.add_argument("--vary", action="append", default=[], metavar="KEY.PATH=V1,V2,...",
+                       help="values of one scene key (TOML, as --set); repeat for more keys: every combination runs")
+    wedge.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value in every variant (repeatable)")
+    wedge.add_argument("--output-dir", default=".", metavar="DIR",
+                       help="folder of <scene>.<index>.usdc, their diagnostics and wedge.csv (default: the current one); "
+                            "with --scheduler it must be visible to the workers at the same path")
+    wedge.add_argument("--end-time", type=_positive_float("--end-time"), help="simulated seconds (overrides simulation.end_time)")
+    wedge.add_argument("--workers", type=_positive_int("--workers"), metavar="N",
+                       help="local worker processes (default: what the cores and memory allow; one per GPU with --device cuda)")
+    wedge.add_argument("--scheduler", metavar="ADDRESS", help="run on this dask.distributed scheduler (tcp://host:port) "
+                       "instead of local processes; needs pip install \"warpsph[cluster]\"")
+    wedge.add_argument("--device", choices=("cpu", "cuda", "auto"), default="cpu",
+                       help="cpu (default; one thread per variant), cuda (one variant per GPU) or auto (cuda where there is a GPU)")
+    wedge.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary table")
     return p
 
 
@@ -288,6 +304,58 @@ def _graph_summary(solver, steps: int) -> str:
     return f"step graph: {solver.graph_replays} of {steps} steps replayed ({captures})"
 
 
+def cmd_wedge(args) -> int:
+    """`warpsph wedge`: validate every variant, reserve their files, run them (locally or on Dask), print
+    the table. Exit 0, 1 if a variant failed, 128 + the signal if stopped (finished variants kept)."""
+    from . import wedge as wedges
+    from .errors import WarpsphError
+
+    local = args.scheduler is None
+    device = args.device
+    if local and device != "cpu":
+        import warp as wp
+
+        if wp.get_cuda_device_count() == 0:
+            if device == "cuda":
+                raise WarpsphError("--device: cuda: no CUDA device on this machine (use cpu or auto)")
+            device = "cpu"
+        else:
+            device = "cuda"
+    memory_device = ("cuda:0" if device == "cuda" else "cpu") if local else None  # a cluster's memory is not ours to check
+    plan = wedges.plan_wedge(resolve_scene_path(args.scene), args.vary, args.set, end_time=args.end_time,
+                             output_dir=args.output_dir, check_memory_on=memory_device)
+    workers = (args.workers or wedges.default_workers(plan.variants, device)) if local else None
+    client = None if local else wedges.connect(args.scheduler)
+    try:
+        wedges.reserve_wedge(plan)
+        try:
+            if client is not None:
+                wedges.check_shared(client, plan)
+            if not args.quiet:
+                where = f"{workers} local worker process" + ("es" if workers != 1 else "") if local else f"the Dask cluster at {args.scheduler}"
+                print(f"warpsph: {len(plan.variants)} variants of {plan.scene_path.name} on {where} ({device}); "
+                      f"table: {plan.csv}", file=sys.stderr)
+            board = wedges.Board(plan, quiet=args.quiet)
+            try:
+                signum = (wedges.run_local(plan, board, workers=workers, device=device) if local
+                          else wedges.run_dask(plan, board, client, device=device))
+            finally:
+                board.close()
+        finally:
+            wedges.release(plan)  # variants that wrote no frame leave no file
+    finally:
+        if client is not None:
+            client.close()
+    statuses = [board.rows.get(v.index, {}).get("status") for v in plan.variants]
+    if not args.quiet:
+        print(board.summary())
+    print(f"warpsph: {statuses.count('done')} done, {statuses.count('failed')} failed, {statuses.count('interrupted')} interrupted "
+          f"of {len(statuses)} variants; wrote {plan.csv}", file=sys.stderr)
+    if signum:
+        return 128 + signum
+    return 1 if "failed" in statuses else 0
+
+
 def cmd_scenes(args) -> int:
     for name, path in shipped_scenes().items():
         print(f"{name}: {path}")
@@ -327,10 +395,10 @@ def _main(argv) -> int:
             args = build_parser().parse_args(argv)
         except SystemExit as e:  # argparse: usage errors (2), --help (0)
             return int(e.code or 0)
-        if args.command in ("run", "info"):
+        if args.command in ("run", "info", "wedge"):
             _import_runtime()
     try:
-        return {"run": cmd_run, "info": cmd_info, "scenes": cmd_scenes}[args.command](args)
+        return {"run": cmd_run, "info": cmd_info, "scenes": cmd_scenes, "wedge": cmd_wedge}[args.command](args)
     except WarpsphError as e:
         print(f"warpsph: error: {e}", file=sys.stderr)
         return 2
