@@ -39,7 +39,7 @@ RESULT_COLUMNS = ("status", "reason", "steps", "simulated_time", "wall_seconds",
 line, failed and interrupted only), steps, simulated_time [s], wall_seconds [s] (in the worker, from the
 scene load to the last file closed), frames written, kinetic_energy [J] and enstrophy [m^3/s^2] of the last
 frame written, max_density_error: the worst frame's (fraction of rho0, as in `warpsph run`'s summary), the
-variant's USD and diagnostics CSV (relative to wedge.csv's folder)."""
+variant's USD and diagnostics CSV (relative to wedge.csv's folder; empty where it wrote no frame)."""
 
 
 @dataclass
@@ -242,7 +242,7 @@ def run_variant(task: dict, stop=None, report=None) -> dict:
         warnings.simplefilter("always")
         try:
             if stop is not None and stop():
-                out.update(status="interrupted", reason="stopped before it started")
+                out.update(status="interrupted", reason="not started (the wedge was stopped)")
                 return out
             import warp as wp
 
@@ -300,6 +300,13 @@ def _worker_init(stop, queue, devices, counter) -> None:
         slot = counter.value
         counter.value += 1
     _worker.update(stop=stop, queue=queue, device=devices[slot % len(devices)] if devices else None)
+    import warp as wp  # the imports and Warp's start-up once per process, not in each variant's wall time
+
+    from . import simulation, warp_runtime  # noqa: F401
+    from .io import usd  # noqa: F401
+
+    wp.config.log_level = wp.LOG_WARNING
+    warp_runtime.init()
 
 
 def _local_task(task: dict) -> dict:
@@ -403,7 +410,11 @@ def run_local(wedge: Wedge, board, *, workers: int, device: str = "cpu") -> int:
 
 # --- a Dask cluster ----------------------------------------------------------------------------------
 
-def connect(address: str, timeout: float = 20.0):
+CONNECT_TIMEOUT_S = 20.0
+"""How long [s] `connect` tries to reach the scheduler."""
+
+
+def connect(address: str, timeout: float | None = None):
     """A dask.distributed Client of the running scheduler at `address`; WarpsphError if dask is missing or
     the scheduler cannot be reached."""
     try:
@@ -411,7 +422,7 @@ def connect(address: str, timeout: float = 20.0):
     except ImportError:
         raise WarpsphError("--scheduler: needs dask.distributed: pip install \"warpsph[cluster]\"") from None
     try:
-        return Client(address, timeout=timeout)
+        return Client(address, timeout=CONNECT_TIMEOUT_S if timeout is None else timeout)
     except Exception as e:  # OSError, TimeoutError, ValueError for a malformed address
         raise WarpsphError(_one_line(f"--scheduler: cannot connect to {address}: {type(e).__name__}: {e}")) from None
 
@@ -610,7 +621,9 @@ class Board:
         w.writerow(["index", *self.wedge.keys, *RESULT_COLUMNS])
         for v in self.wedge.variants:
             r = self.rows.get(v.index, {"status": "pending"})
-            r = dict(r, output=self._relative(v.outputs.usd), diagnostics=self._relative(v.outputs.csv))
+            wrote = v.index not in self.rows or (r.get("frames") or 0) > 0  # pending: its reserved names
+            r = dict(r, output=self._relative(v.outputs.usd) if wrote else "",
+                     diagnostics=self._relative(v.outputs.csv) if wrote else "")
             w.writerow([v.index, *(_cell(v.params[k]) for k in self.wedge.keys), *(_cell(r.get(c, "")) for c in RESULT_COLUMNS)])
         tmp = self.wedge.csv.with_name(f".{self.wedge.csv.name}.{os.getpid()}.tmp")
         try:
