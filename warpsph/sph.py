@@ -233,35 +233,9 @@ def corrected_pair_gradient_kernel(first: int, ctx: SPHContext, correction: wp.a
 
 
 @wp.func
-def displacement_density_rate(ctx: SPHContext, i: int, w: wp.array(dtype=wp.vec3)) -> float:
-    """sum_j m_j w_ij . gradW_ij + sum_b psi_b w_i . gradW_ib [kg/m^3/s]: the rate at which the density sum
-    changes when the fluid particles move at w and every boundary particle stays where it is (the
-    position-level density correction, `solvers/dfsph.py`)."""
-    wi = w[i]
-    rate = float(0.0)
-    n = ctx.fluid_offsets[i]
-    n_end = ctx.fluid_offsets[i + 1]
-    while n < n_end:
-        j = ctx.fluid_indices[n]
-        rate += ctx.mass * wp.dot(wi - w[j], ctx.fluid_grad[n])
-        n += 1
-    n = ctx.boundary_offsets[i]
-    n_end = ctx.boundary_offsets[i + 1]
-    while n < n_end:
-        b = ctx.boundary_indices[n]
-        rate += ctx.boundary_psi[b] * wp.dot(wi, ctx.boundary_grad[n])
-        n += 1
-    return rate
-
-
-@wp.func
-def density_rate(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)) -> float:
-    """D rho_i / Dt = sum_j m_j v_ij . gradW_ij + sum_b psi_b (v_i - dx_b/dt) . gradW_ib [kg/m^3/s]: the
-    rate of change of the density sum, so a boundary particle enters with the velocity at which it moves
-    (zero for a sliding lid, whose particles stay in place while the fluid meets the lid velocity). With
-    the lid velocity instead, a particle sliding along the lid's particle row is pumped normal to it:
-    sum_b psi_b gradW_ib has a tangential part of 0.5 % (at r from the wall) to 2 % (at 0.6 r) of its
-    normal part that alternates with the row's spacing 2r."""
+def density_rate_at(ctx: SPHContext, i: int, v: wp.array(dtype=wp.vec3), wall_motion: float) -> float:
+    """sum_j m_j v_ij . gradW_ij + sum_b psi_b (v_i - wall_motion dx_b/dt) . gradW_ib [kg/m^3/s]
+    (`density_rate` with wall_motion = 1, `displacement_density_rate` with 0)."""
     vi = v[i]
     rate = float(0.0)
     n = ctx.fluid_offsets[i]
@@ -274,10 +248,28 @@ def density_rate(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.arra
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
-        g = ctx.boundary_grad[n]
-        rate += ctx.boundary_psi[b] * wp.dot(vi - ctx.boundary_motion_velocity[b], g)
+        rate += ctx.boundary_psi[b] * wp.dot(vi - wall_motion * ctx.boundary_motion_velocity[b], ctx.boundary_grad[n])
         n += 1
     return rate
+
+
+@wp.func
+def displacement_density_rate(ctx: SPHContext, i: int, w: wp.array(dtype=wp.vec3)) -> float:
+    """sum_j m_j w_ij . gradW_ij + sum_b psi_b w_i . gradW_ib [kg/m^3/s]: the rate at which the density sum
+    changes when the fluid particles move at w and every boundary particle stays where it is (the
+    position-level density correction, `solvers/dfsph.py`)."""
+    return density_rate_at(ctx, i, w, 0.0)
+
+
+@wp.func
+def density_rate(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)) -> float:
+    """D rho_i / Dt = sum_j m_j v_ij . gradW_ij + sum_b psi_b (v_i - dx_b/dt) . gradW_ib [kg/m^3/s]: the
+    rate of change of the density sum, so a boundary particle enters with the velocity at which it moves
+    (zero for a sliding lid, whose particles stay in place while the fluid meets the lid velocity). With
+    the lid velocity instead, a particle sliding along the lid's particle row is pumped normal to it:
+    sum_b psi_b gradW_ib has a tangential part of 0.5 % (at r from the wall) to 2 % (at 0.6 r) of its
+    normal part that alternates with the row's spacing 2r."""
+    return density_rate_at(ctx, i, v, 1.0)
 
 
 @wp.func
