@@ -74,11 +74,32 @@ def test_signal_mid_run_keeps_every_frame(signum, tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["run.diagnostics.csv", "run.usdc", "tiny.toml"]
 
 
+def wait_for_warpsph_handlers(proc, timeout: float = 30.0) -> None:
+    """Wait until the child runs warpsph's first code: its start-up handler for SIGTERM is installed
+    (Linux: the SigCgt mask in /proc/<pid>/status; Python itself catches only SIGINT). A signal before
+    that point lands in the interpreter's own start-up, which no program code can handle."""
+    status = Path(f"/proc/{proc.pid}/status")
+    if not status.exists():
+        return
+    bit = 1 << (signal.SIGTERM - 1)
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            caught = next(int(line.split()[1], 16) for line in status.read_text().splitlines() if line.startswith("SigCgt:"))
+        except (OSError, StopIteration, ValueError):
+            caught = 0
+        if caught & bit:
+            return
+        time.sleep(0.005)
+
+
 def test_ctrl_c_while_imports_load_is_one_line_and_130(tmp_path):
-    """Ctrl-C at 0.15 s and 0.5 s (Warp, USD and the kernels loading; pxr used to swallow it there and the
-    run exited 0): exit 130, the one line, no traceback, no file."""
-    for delay in (0.15, 0.5):
+    """Ctrl-C right after warpsph's first code runs, and 0.35 s later (argparse, Warp, USD and the kernels
+    loading; pxr used to swallow it there and the run exited 0, and before the handlers were installed
+    first a Ctrl-C there was a traceback): exit 130, the one line, no traceback, no file."""
+    for delay in (0.0, 0.35):
         proc = start(tmp_path, "--end-time", "100")
+        wait_for_warpsph_handlers(proc)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)

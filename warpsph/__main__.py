@@ -1,6 +1,6 @@
-"""`python -m warpsph` runs the command line."""
+"""`python -m warpsph` runs the command line (entry.py installs the start-up signal handlers first)."""
 import sys
 
-from .cli import main
+from .entry import main
 
 sys.exit(main())
