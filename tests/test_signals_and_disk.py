@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from warpsph.cli import main
-from warpsph.io import usd
+from warpsph.io import usd_publish
 from warpsph.io.usd import read_frames
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -169,7 +169,7 @@ def test_stale_private_files_of_killed_runs_are_removed(tiny):
 def test_full_disk_at_start(tiny, monkeypatch, capsys):
     """No room for the first save: one line naming the file, exit 2, no file at all (real full disks:
     test_disk_filling_mid_run_on_a_small_tmpfs)."""
-    monkeypatch.setattr(usd, "_free_bytes", lambda folder: 1000.0)
+    monkeypatch.setattr(usd_publish, "_free_bytes", lambda folder: 1000.0)
     assert cli(["run", "tiny.toml", "-q", "-o", "run.usdc"]) == 2
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("warpsph: error: run.usdc: output: cannot write: no space left on device"), lines
@@ -184,7 +184,7 @@ def test_disk_filling_mid_run(suffix, tiny, monkeypatch, capsys):
     the published static layer and chunks (a disk filling gradually leaves room for the merge:
     test_disk_filling_mid_run_on_a_small_tmpfs)."""
     saves = []
-    monkeypatch.setattr(usd, "_free_bytes", lambda folder: saves.append(1) or (1e12 if len(saves) <= 6 else 1000.0))
+    monkeypatch.setattr(usd_publish, "_free_bytes", lambda folder: saves.append(1) or (1e12 if len(saves) <= 6 else 1000.0))
     out = tiny / f"run{suffix}"
     assert cli(["run", "tiny.toml", "-q", "-o", str(out), "--end-time", "1"]) == 2
     lines = capsys.readouterr().err.splitlines()

@@ -13,6 +13,7 @@ import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
 import warpsph.io.usd as usd_mod
+import warpsph.io.usd_publish as publish_mod
 from warpsph.io.usd import UsdWriter, read_frames
 
 REPO = Path(__file__).resolve().parents[1]
@@ -239,8 +240,8 @@ def test_bad_input_is_rejected(tmp_path):
 def test_published_file_equals_working_file_every_frame(tmp_path, monkeypatch):
     """Every delta-copied mirror that is published (static layer, current chunk) is byte-identical
     to Sdf's working file, also across chunk boundaries."""
-    monkeypatch.setattr(usd_mod, "_COPY_CHUNK", 1000)  # exercise chunked copies
-    monkeypatch.setattr(usd_mod, "_CHUNK_FRAMES", (3, 3))  # chunks of 3 frames
+    monkeypatch.setattr(publish_mod, "_COPY_CHUNK", 1000)  # exercise chunked copies
+    monkeypatch.setattr(publish_mod, "_CHUNK_FRAMES", (3, 3))  # chunks of 3 frames
     path = tmp_path / "delta.usdc"
     w = UsdWriter(path, fps=30, dimension=3, particle_radius=RADIUS)
     w.add_box_wall("Box", (0, 0, 0), (1, 1, 1), inside=True)
