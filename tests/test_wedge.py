@@ -117,9 +117,9 @@ def test_dask_local_cluster(tmp_path, monkeypatch):
 
 def test_unreachable_scheduler_is_one_line(tmp_path, monkeypatch, capsys):
     pytest.importorskip("distributed", reason="dask.distributed is not installed")
-    import warpsph.wedge
+    import warpsph.wedge.running
 
-    monkeypatch.setattr(warpsph.wedge, "CONNECT_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(warpsph.wedge.running, "CONNECT_TIMEOUT_S", 1.0)
     out = tmp_path / "wedge"
     status = cli(["wedge", SCENE, *TINY, "--vary", "fluid.viscosity=0.01,0.05", "--output-dir", str(out),
                   "--scheduler", "tcp://127.0.0.1:9"])

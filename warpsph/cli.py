@@ -1,4 +1,4 @@
-"""The `warpsph` command: run a scene, run a wedge of its variants (`wedge`, wedge.py), or print its resolved parameters (`info`).
+"""The `warpsph` command: run a scene, run a wedge of its variants (`wedge`, wedge/), or print its resolved parameters (`info`).
 
 Errors a user can cause print one line (`warpsph: error: <file>: <key>: <reason>`) and exit with status
 2, leaving no file behind. A run stopped by SIGINT (Ctrl-C), SIGTERM or SIGHUP keeps every frame written
