@@ -347,7 +347,7 @@ class ModelBuilder:
 
     def _check_block_overlap(self, blocks: list) -> None:
         """Refuse mesh-shaped fluid blocks whose particles come within half a spacing (r) of another
-        block's, i.e. blocks that overlap (box-shaped pairs are refused at load, scene.py)."""
+        block's, i.e. blocks that overlap (box-shaped pairs are refused at load, scene/validation.py)."""
         from .errors import SceneError
 
         spacing = 2.0 * self.scene.simulation.particle_radius
