@@ -15,21 +15,24 @@ R = 0.02  # particle radius [m]
 F32 = 1.2e-7
 
 
-def scene(*, gravity=True, walls=True, velocity=(0.0, 0.0), reorder_interval=10, end_time=0.2, fps=20.0, solver="dfsph"):
-    """A 2D block of 8 x 6 = 48 particles (spacing 2r), optionally in a tank."""
-    data = {
-        "simulation": {"dimension": 2, "particle_radius": R, "gravity": [0.0, -9.81] if gravity else [0.0, 0.0],
-                       "end_time": end_time, "fps": fps, "reorder_interval": reorder_interval},
-        "solver": {"name": solver},
-        "fluid": {"viscosity": 0.0 if not gravity else 0.001},
-        "fluid_blocks": [{"min": [0.04, 0.0], "max": [0.36, 0.24], "velocity": list(velocity)}],
-    }
-    if walls:
-        data["walls"] = [{"name": "Tank", "min": [0.0, 0.0], "max": [0.6, 0.6]}]
-    return parse_scene(data, "api.toml")
+@pytest.fixture
+def scene(tank_2d):
+    """scene(gravity=True, walls=True, ...) -> a 2D block of 8 x 6 = 48 particles (spacing 2r), optionally
+    in a tank."""
+
+    def build(*, gravity=True, walls=True, velocity=(0.0, 0.0), reorder_interval=10, end_time=0.2, fps=20.0,
+              solver="dfsph"):
+        return tank_2d(r=R, block=((0.04, 0.0), (0.36, 0.24)), velocity=velocity,
+                       tank=((0.0, 0.0), (0.6, 0.6)) if walls else None,
+                       solver={"name": solver}, fluid={"viscosity": 0.0 if not gravity else 0.001},
+                       simulation={"gravity": [0.0, -9.81] if gravity else [0.0, 0.0], "end_time": end_time,
+                                   "fps": fps, "reorder_interval": reorder_interval},
+                       path="api.toml")
+
+    return build
 
 
-def test_fluid_numpy_keys_and_shapes():
+def test_fluid_numpy_keys_and_shapes(scene):
     """fluid_numpy(): position, velocity, vorticity (n, 3); density, pressure, mass, id (n,); ids 0..n-1;
     positions at the block's lattice (first layer r from the block faces), z = 0 in 2D."""
     sim = Simulation(scene(), device="cpu")
@@ -49,7 +52,7 @@ def test_fluid_numpy_keys_and_shapes():
     assert np.all(np.isfinite(f["density"])) and np.all(f["density"] > 0)
 
 
-def test_stable_id_order_across_reordering():
+def test_stable_id_order_across_reordering(scene):
     """reorder_interval = 1 (cell sort before every step) permutes the state arrays, yet fluid_numpy() stays in
     id order and every id's position follows its own motion: a free block (no walls, no gravity) translating
     at v0 = (0.3, -0.1) m/s has x_id(t) = x_id(0) + v0 t (pressure and viscosity vanish for a uniform velocity),
@@ -67,7 +70,7 @@ def test_stable_id_order_across_reordering():
     np.testing.assert_allclose(f["velocity"], np.tile(v0, (len(x0), 1)), rtol=0, atol=1e-5)
 
 
-def test_set_fluid_numpy_round_trip():
+def test_set_fluid_numpy_round_trip(scene):
     """set_fluid_numpy(velocity=, position=) in id order, after the state was permuted, reads back the same
     arrays (float32 storage: rel 1e-7); a step then moves each id by its own velocity."""
     sim = Simulation(scene(gravity=False, walls=False, reorder_interval=1), device="cpu")
@@ -84,7 +87,7 @@ def test_set_fluid_numpy_round_trip():
 
 
 @pytest.mark.parametrize("bad", ["nan", "inf", "shape", "key"])
-def test_set_fluid_numpy_refuses_bad_input(bad):
+def test_set_fluid_numpy_refuses_bad_input(scene, bad):
     """Non-finite values, a wrong shape or an unknown field raise WarpsphError and leave the state unchanged."""
     sim = Simulation(scene(), device="cpu")
     before = sim.fluid_numpy()
@@ -107,7 +110,7 @@ def test_set_fluid_numpy_refuses_bad_input(bad):
     np.testing.assert_array_equal(after["velocity"], before["velocity"])
 
 
-def test_run_writes_usd_with_primvars(tmp_path):
+def test_run_writes_usd_with_primvars(scene, tmp_path):
     """run(output=x.usdc) to t = 0.2 s at 20 fps: 5 frames in id order holding density, pressure, vorticity,
     vorticityMagnitude = |vorticity|; the last frame equals fluid_numpy() (float32 storage); the
     diagnostics CSV lies beside it; frame_diagnostics has one entry per frame."""
@@ -132,7 +135,7 @@ def test_run_writes_usd_with_primvars(tmp_path):
     assert [d["frame"] for d in sim.frame_diagnostics] == [0, 1, 2, 3, 4]
 
 
-def test_ctrl_c_while_a_frame_is_written_keeps_usd_and_csv_in_step(tmp_path, monkeypatch):
+def test_ctrl_c_while_a_frame_is_written_keeps_usd_and_csv_in_step(scene, tmp_path, monkeypatch):
     """SIGINT arriving between a frame's USD sample and its diagnostics row (the CI race of stop 5) is
     held until the frame is whole: the run stops as interrupted after that frame, and the USD file and
     the CSV hold the same frames."""
@@ -162,7 +165,7 @@ def test_ctrl_c_while_a_frame_is_written_keeps_usd_and_csv_in_step(tmp_path, mon
     assert read_frames(out)["frames"] == 3 and [int(float(r["frame"])) for r in rows] == [0, 1, 2]
 
 
-def test_blow_up_raises_and_keeps_frames(tmp_path):
+def test_blow_up_raises_and_keeps_frames(scene, tmp_path):
     """A velocity of 1e6 m/s injected after 0.1 s (from the progress callback) makes the run stop with a
     SimulationError naming the step and the time; the frames written before (t = 0, 0.05, 0.1) are readable."""
     sim = Simulation(scene(end_time=0.5), device="cpu")
@@ -188,7 +191,7 @@ def test_blow_up_raises_and_keeps_frames(tmp_path):
     assert np.all(np.abs(fr["positions"][0][:, 0]) < 0.6)
 
 
-def test_wcsph_blow_up_with_huge_time_step(tmp_path):
+def test_wcsph_blow_up_with_huge_time_step(scene, tmp_path):
     """WCSPH with a 1 m/s speed of sound and dt_max = 0.05 s (cfl = 1) is far too stiff-unstable for
     a 2r = 4 cm lattice falling in gravity: the run stops with a SimulationError (non-finite or runaway
     density error), not a crash or a silent NaN; frames before the stop stay readable."""

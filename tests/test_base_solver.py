@@ -16,22 +16,6 @@ from warpsph.analytic import taylor_green_energy, taylor_green_velocity
 TG_EXTRA = ("fluid.shifting=6.0", 'fluid.viscosity_operator="consistent"')
 
 
-def taylor_green(n: int, *, nu: float, speed: float, end_time: float, extra=(), fps: float = 20.0, solver=None):
-    """The periodic unit box with n x n particles and the Taylor-Green field, run to end_time."""
-    data = {
-        "simulation": {"dimension": 2, "particle_radius": 0.5 / n, "gravity": [0, 0], "end_time": end_time, "fps": fps},
-        "domain": {"min": [0, 0], "max": [1, 1], "periodic": ["x", "y"]},
-        "solver": solver or {"name": "dfsph", "tension": True},
-        "fluid": {"viscosity": nu},
-        "fluid_blocks": [{"min": [0, 0], "max": [1, 1]}],
-    }
-    data = warpsph.scene.apply_overrides(data, list(extra), None)
-    sim = warpsph.Simulation(warpsph.parse_scene(data))
-    sim.set_fluid_numpy(velocity=taylor_green_velocity(sim.fluid_numpy()["position"], speed))
-    sim.run()
-    return sim
-
-
 def decay_rate(sim) -> float:
     """Least-squares slope of ln E(t) over the frames [1/s]."""
     d = sim.frame_diagnostics
@@ -40,23 +24,23 @@ def decay_rate(sim) -> float:
     return float(np.polyfit(t, np.log(e / e[0]), 1)[0])
 
 
-def test_taylor_green_re100_decays_at_the_viscous_rate():
+def test_taylor_green_re100_decays_at_the_viscous_rate(taylor_green_run):
     """Re = U L / nu = 100 at 24 x 24 particles (spacing L / 24), 0.5 s: the fitted energy decay rate is
     within 5 % of 16 pi^2 nu and E(0.5 s) within 5 % of exact (the error is first order in the particle
     spacing and dt; scripts/validate_taylor_green.py reports 50 x 50 and 100 x 100). Before the base solver
     (plain DFSPH) E(0.5) / E0 was 0.05 against the exact 0.45."""
     nu = 0.01
-    sim = taylor_green(24, nu=nu, speed=1.0, end_time=0.5, extra=TG_EXTRA)
+    sim = taylor_green_run(24, nu=nu, speed=1.0, end_time=0.5, extra=TG_EXTRA)
     exact_rate = -16.0 * math.pi**2 * nu
     assert decay_rate(sim) == pytest.approx(exact_rate, rel=0.05)
     d = sim.frame_diagnostics
     assert d[-1]["kinetic_energy"] / d[0]["kinetic_energy"] == pytest.approx(taylor_green_energy(0.5, nu), rel=0.05)
 
 
-def test_inviscid_taylor_green_keeps_its_energy():
+def test_inviscid_taylor_green_keeps_its_energy(taylor_green_run):
     """nu = 0: E is conserved by the flow; the base solver keeps E(0.3 s) / E0 above 0.95 at 24 x 24
     (plain DFSPH lost 70 % by 0.1 s)."""
-    sim = taylor_green(24, nu=0.0, speed=1.0, end_time=0.3, extra=TG_EXTRA + ("simulation.dt_max=0.0025",))
+    sim = taylor_green_run(24, nu=0.0, speed=1.0, end_time=0.3, extra=TG_EXTRA + ("simulation.dt_max=0.0025",))
     d = sim.frame_diagnostics
     energy = np.array([row["kinetic_energy"] for row in d]) / d[0]["kinetic_energy"]
     assert energy[-1] > 0.95
@@ -64,7 +48,7 @@ def test_inviscid_taylor_green_keeps_its_energy():
 
 
 @pytest.mark.parametrize("method", ["none", "micropolar"])
-def test_linear_momentum_is_conserved_in_a_periodic_box(method):
+def test_linear_momentum_is_conserved_in_a_periodic_box(taylor_green_run, method):
     """sum_i m v_i is conserved when every pair's forces are equal and opposite: the pressure solves
     (pair-symmetric corrected gradients), the standard viscosity and XSPH (pair volume 2 m / (rho_i + rho_j)),
     the micropolar coupling (antisymmetric curl). |dP| / (M U) <= 1e-7 over 1 s with viscosity, XSPH and the
@@ -74,7 +58,7 @@ def test_linear_momentum_is_conserved_in_a_periodic_box(method):
     if method == "micropolar":
         extra += ['fluid.vorticity="micropolar"', "fluid.micropolar.transfer_coefficient=0.002",
                   "fluid.micropolar.inverse_microinertia=0.5", "fluid.micropolar.angular_xsph=0.05"]
-    sim = taylor_green(20, nu=0.01, speed=1.0, end_time=1.0, extra=extra, fps=10.0)
+    sim = taylor_green_run(20, nu=0.01, speed=1.0, end_time=1.0, extra=extra, fps=10.0)
     d = sim.frame_diagnostics
     total_mass = sim.model.particle_mass * sim.model.fluid_count
     p0 = d[0]["linear_momentum"]
@@ -82,25 +66,7 @@ def test_linear_momentum_is_conserved_in_a_periodic_box(method):
     assert drift <= 1e-7, drift
 
 
-def channel_with_floor(slip: str, vorticity: str = "none"):
-    """A 2D channel periodic in x over a wall at y = 0 (slip = "no-slip" or "free-slip"), fluid at rest
-    in y, moving uniformly at u = (1, 0), no gravity, no viscosity."""
-    data = {
-        "simulation": {"dimension": 2, "particle_radius": 0.01, "gravity": [0, 0], "end_time": 0.02, "fps": 100},
-        "domain": {"min": [0, -0.1], "max": [0.4, 0.5], "periodic": ["x"]},
-        "solver": {"name": "dfsph"},
-        "fluid": {"viscosity": 0.0, "vorticity": vorticity},
-        "fluid_blocks": [{"min": [0, 0], "max": [0.4, 0.2]}],
-        "walls": [{"name": "Floor", "min": [0, 0], "max": [0.4, 0.5], "faces": ["-y"], "slip": slip, "layers": 2}],
-    }
-    sim = warpsph.Simulation(warpsph.parse_scene(data))
-    v = np.zeros((sim.model.fluid_count, 3))
-    v[:, 0] = 1.0
-    sim.set_fluid_numpy(velocity=v)
-    return sim
-
-
-def test_uniform_flow_along_a_free_slip_wall_has_no_curl():
+def test_uniform_flow_along_a_free_slip_wall_has_no_curl(channel_with_floor):
     """curl v = 0 for a uniform flow; a free-slip wall imposes no shear, so the first row's curl is 0 to
     round-off (it was -29 1/s when the wall entered at its prescribed velocity, as if no-slip); a no-slip
     wall at rest sees the shear U / r across the first row."""
@@ -111,7 +77,7 @@ def test_uniform_flow_along_a_free_slip_wall_has_no_curl():
     assert noslip["vorticity"][first, 2].mean() < -10.0
 
 
-def test_free_slip_wall_does_not_spin_up_the_micropolar_field():
+def test_free_slip_wall_does_not_spin_up_the_micropolar_field(channel_with_floor):
     """With the micropolar model, uniform flow along a free-slip wall keeps omega = 0 (no wall torque, no
     curl): after the run every |omega_i| < 1e-3 rad/s."""
     sim = channel_with_floor("free-slip", vorticity="micropolar")
@@ -120,13 +86,13 @@ def test_free_slip_wall_does_not_spin_up_the_micropolar_field():
     assert np.abs(omega).max() < 1e-3
 
 
-def test_standard_viscosity_pair_weight_is_symmetric():
+def test_standard_viscosity_pair_weight_is_symmetric(taylor_green_run):
     """Regression for the momentum drift of the old weight V_j = m / rho_j: with densities that differ
     (a compressed lattice) the viscous and XSPH accelerations of every pair must be equal and opposite,
     so sum_i a_i = 0 to round-off."""
     import warp as wp
 
-    sim = taylor_green(16, nu=0.05, speed=1.0, end_time=0.05, extra=["fluid.xsph=0.1", "fluid.shifting=0"], fps=20)
+    sim = taylor_green_run(16, nu=0.05, speed=1.0, end_time=0.05, extra=["fluid.xsph=0.1", "fluid.shifting=0"], fps=20)
     x = sim.fluid_numpy()["position"]
     jitter = np.random.default_rng(0).normal(0.0, 0.1 * sim.model.spacing, x.shape)
     jitter[:, 2] = 0.0
@@ -142,7 +108,7 @@ def test_standard_viscosity_pair_weight_is_symmetric():
     assert np.abs(a.sum(axis=0)).max() <= 1e-5 * np.abs(a).sum(axis=0).max()
 
 
-def test_energy_consistent_micropolar_never_makes_energy():
+def test_energy_consistent_micropolar_never_makes_energy(taylor_green_run):
     """The full micropolar stress adds the vortex viscosity nu_t / 2, so kinetic + spin energy
     (1/2 m |v|^2 + 1/2 m Theta |omega|^2) only decays in a closed (periodic) box without forcing: no frame
     above the one before. The published form (Bender et al. 2018) makes energy here (+1.3 % between two
@@ -151,7 +117,7 @@ def test_energy_consistent_micropolar_never_makes_energy():
              "fluid.micropolar.angular_xsph=0.0", "fluid.shifting=6.0"]
 
     def total_energy(form):
-        sim = taylor_green(24, nu=0.001, speed=1.0, end_time=0.5, extra=extra + [f'fluid.micropolar.form="{form}"'], fps=20)
+        sim = taylor_green_run(24, nu=0.001, speed=1.0, end_time=0.5, extra=extra + [f'fluid.micropolar.form="{form}"'], fps=20)
         return np.array([r["kinetic_energy"] + r["spin_energy"] for r in sim.frame_diagnostics])
 
     consistent = total_energy("energy_consistent")

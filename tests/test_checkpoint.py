@@ -7,16 +7,19 @@ import warpsph
 from warpsph.errors import WarpsphError
 
 
-def small_scene(vorticity="micropolar"):
-    return warpsph.parse_scene({
-        "simulation": {"dimension": 2, "particle_radius": 0.02, "end_time": 1.0, "reorder_interval": 3},
-        "fluid": {"viscosity": 0.01, "xsph": 0.02, "vorticity": vorticity},
-        "fluid_blocks": [{"min": [0, 0], "max": [0.4, 0.3], "velocity": [0.5, 0]}],
-        "walls": [{"name": "Tank", "min": [0, 0], "max": [1, 1]}],
-    })
+@pytest.fixture
+def small_scene(tank_2d):
+    """small_scene(vorticity="micropolar") -> a 2D block moving at 0.5 m/s in a 1 m tank, r = 0.02."""
+
+    def build(vorticity="micropolar"):
+        return tank_2d(r=0.02, block=((0, 0), (0.4, 0.3)), velocity=(0.5, 0), tank=((0, 0), (1, 1)),
+                       fluid={"viscosity": 0.01, "xsph": 0.02, "vorticity": vorticity},
+                       simulation={"end_time": 1.0, "reorder_interval": 3})
+
+    return build
 
 
-def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
+def test_checkpoint_resume_equals_uninterrupted_run(small_scene, tmp_path):
     """x, v, omega after 5 + 7 steps through a checkpoint equal 12 steps in one go (bitwise; same
     kernels, same order of operations)."""
     a = warpsph.Simulation(small_scene())
@@ -35,7 +38,7 @@ def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
         np.testing.assert_array_equal(fa[key], fb[key])
 
 
-def test_checkpoint_of_another_method_is_refused(tmp_path):
+def test_checkpoint_of_another_method_is_refused(small_scene, tmp_path):
     a = warpsph.Simulation(small_scene("none"))
     path = a.save_checkpoint(tmp_path / "c.npz")
     b = warpsph.Simulation(small_scene("micropolar"))

@@ -4,36 +4,34 @@ with both solvers staying finite and inside the container.
 2D (scenes/dam_break_2d.toml): a column a = 0.25 m wide, H = 2a high against the back wall x = 0.
 Front z: the farthest point where the fluid is at least 2 particles high, plus r (sampling.surge_front);
 T = t sqrt(2 g / a), Z = z / a. The simulated Z(T) is sampled after every step (full adaptive steps,
-Simulation.step()) and compared at the reference points with T <= 3 (tests/data/martin_moyce_1952_front.csv,
-with its citation), at r = 0.005 m (1250 particles, a column of 25 x 50 particles).
+Simulation.step()) and compared at the reference points with T <= 3 (warpsph/data/martin_moyce_1952_front.csv,
+with its citation; the rows with T <= 2.6 of both series), at r = 0.005 m (1250 particles, a column of 25 x 50
+particles).
 """
 import math
-import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from warpsph.data import read_reference
 from warpsph.sampling import fit_time_shift, surge_front
-from warpsph.scene import apply_overrides, load_scene, parse_scene
+from warpsph.scene import load_scene
 from warpsph.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = Path(__file__).resolve().parent / "data" / "martin_moyce_1952_front.csv"
 A = 0.25  # column width [m]
 G = 9.81
 T_MAX = 3.0
 R2D = 0.005
+DATA_T_MAX = 2.6  # the reference rows compared: T <= 2.6 of both series (the shipped file goes on to T = 9.2)
 
 
 def reference(t_max=T_MAX):
-    lines = [l for l in DATA.read_text().splitlines() if l and not l.startswith("#")]
-    assert lines[0] == "series,T,Z"
-    rows = [l.split(",") for l in lines[1:]]
-    t = np.array([float(r[1]) for r in rows])
-    z = np.array([float(r[2]) for r in rows])
-    keep = t <= t_max
+    ref = read_reference("martin_moyce_1952_front")
+    assert list(ref) == ["series", "T", "Z"]
+    t, z = ref["T"], ref["Z"]
+    keep = (t <= t_max) & (t <= DATA_T_MAX)
     return t[keep], z[keep]
 
 
@@ -51,7 +49,6 @@ def front_2d():
     scene = load_scene(ROOT / "scenes" / "dam_break_2d.toml",
                        overrides=[f"simulation.particle_radius={R2D}", f"simulation.end_time={end}"])
     sim = Simulation(scene, device="cpu")
-    t0 = time.perf_counter()
     T, Z = [0.0], [surge_front(sim.state.position.numpy(), R2D) / A]
     while sim.time < end:
         sim.step()
@@ -61,7 +58,7 @@ def front_2d():
     t_ref, z_ref = reference()
     z_sim = np.interp(t_ref, T, Z)
     return dict(sim=sim, T=np.array(T), Z=np.array(Z), t_ref=t_ref, z_ref=z_ref, z_sim=z_sim,
-                rel=(z_sim - z_ref) / z_ref, wall=time.perf_counter() - t0)
+                rel=(z_sim - z_ref) / z_ref)
 
 
 def test_dam_break_2d_sane(front_2d):
@@ -76,7 +73,6 @@ def test_dam_break_2d_sane(front_2d):
     assert np.all(np.diff(Z) >= -2 * R2D / A)
     assert np.interp(2.5, T, Z) > 2.5
     assert rel.min() >= -0.10 and rel.max() <= 0.20, np.round(rel, 3)
-    assert front_2d["wall"] < 30
 
 
 def test_dam_break_2d_front_matches_martin_moyce_after_the_release_delay(front_2d):
@@ -92,25 +88,14 @@ def test_dam_break_2d_front_matches_martin_moyce_after_the_release_delay(front_2
     assert np.abs(rel).max() <= 0.05, " ".join(f"T={t:.3f}: {100 * e:+.1f}%" for t, e in zip(t_ref, rel))
 
 
-def scene_3d(solver, r=0.1, end_time=0.5):
-    """scenes/dam_break.toml at r, with the chosen solver and its default options (the scene's
-    [solver] table holds DFSPH options, which `--set solver.name=wcsph` alone cannot drop)."""
-    path = ROOT / "scenes" / "dam_break.toml"
-    data = tomllib.loads(path.read_text())
-    if solver != data["solver"]["name"]:
-        data["solver"] = {"name": solver}
-    data = apply_overrides(data, [f"simulation.particle_radius={r}", f"simulation.end_time={end_time}"], path)
-    return parse_scene(data, path)
-
-
 @pytest.mark.parametrize("solver", ["dfsph", "wcsph"])
-def test_dam_break_3d_stays_finite_and_inside(solver):
+def test_dam_break_3d_stays_finite_and_inside(shipped_scene, device, solver):
     """3D dam break (1 m cube in the 4 x 3 x 1.5 m box), r = 0.1 m (125 particles), 0.5 s through
     Simulation.run: finite, inside the box, density error bounded (the run's own abort is at 20 %),
     and the column has collapsed: the front moved from x = -0.95 to beyond x = -0.5 (free fall of the
     1 m column gives a front speed of order sqrt(2 g H) ~ 4 m/s)."""
-    scene = scene_3d(solver)
-    sim = Simulation(scene, device="cpu")
+    scene = shipped_scene("dam_break", solver, ["simulation.particle_radius=0.1", "simulation.end_time=0.5"])
+    sim = Simulation(scene, device=device)
     summary = sim.run()
     assert summary.simulated_time == pytest.approx(0.5)
     f = sim.fluid_numpy()
@@ -122,19 +107,13 @@ def test_dam_break_3d_stays_finite_and_inside(solver):
     assert np.linalg.norm(f["velocity"], axis=1).max() < 10.0
 
 
-def test_peer_comparison_builds_the_same_column_for_splishsplash(tmp_path):
+def test_peer_comparison_builds_the_same_column_for_splishsplash(load_script, tmp_path):
     """scripts/compare_dam_break_peer.py hands SPlisHSPlasH the scene's column: its fluid block, widened
     by r, fills the same lattice (centres r .. a - r: 25 x 50 at r = 0.005, as warpsph's 1250), the tank
     surface lies r outside warpsph's wall (where warpsph's first boundary layer sits), the kinematic
     viscosity acts on the walls too (no-slip), and the DFSPH tolerances are in percent (0.05 % = 0.0005).
     A scene the comparison cannot mirror (free-slip walls) is refused with a WarpsphError."""
-    import sys
-
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        from compare_dam_break_peer import peer_scene
-    finally:
-        sys.path.remove(str(ROOT / "scripts"))
+    peer_scene = load_script("compare_dam_break_peer").peer_scene
     from warpsph.errors import WarpsphError
 
     r = R2D

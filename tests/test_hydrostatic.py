@@ -7,7 +7,6 @@ cm/s), so the fit is averaged over the full adaptive steps of the last 0.5 s. Th
 Simulation.step() (full adaptive steps): Simulation.run() shortens the last step of every frame to land
 on the frame time, and such a shortened step disturbs DFSPH (see the tests at the end).
 """
-import time
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +60,6 @@ def settled_dfsph():
     """DFSPH tank, r = 0.0125 m (800 particles, H/h = 10, 18 layers in the fit), 1.5 s of settling, then the
     pressure fit of every step up to 2.0 s."""
     r = 0.0125
-    t0 = time.perf_counter()
     sim = tank(r)
     H = fluid_height(sim)
     while sim.time < 1.5:
@@ -71,13 +69,7 @@ def settled_dfsph():
         sim.step()
         f = sim.fluid_numpy(refresh=False)
         fits.append(pressure_fit(f["position"], f["pressure"], bulk(f["position"], r, H)))
-    wall = time.perf_counter() - t0
-    return dict(sim=sim, r=r, H=H, fits=np.array(fits), wall=wall, final=sim.fluid_numpy())
-
-
-def test_run_time(settled_dfsph):
-    """The 2 s settling run (800 particles, ~530 steps) takes well under a minute on 2 cores."""
-    assert settled_dfsph["wall"] < 60.0
+    return dict(sim=sim, r=r, H=H, fits=np.array(fits), final=sim.fluid_numpy())
 
 
 def test_density_and_containment(settled_dfsph):

@@ -5,8 +5,6 @@ import pytest
 from warpsph.cli import main
 from warpsph.io.preview import default_camera, read_png, render, write_png
 
-from test_surface import lattice_block, write_particles
-
 
 def test_png_writer_round_trip(tmp_path):
     img = (np.arange(5 * 7 * 3) % 256).astype(np.uint8).reshape(5, 7, 3)
@@ -41,7 +39,7 @@ def test_render_particles_and_mesh_draw_where_they_are():
     assert changed[24, 32] and not changed[2, 2]
 
 
-def test_preview_command_particles_and_surface(tmp_path, capsys):
+def test_preview_command_particles_and_surface(lattice_block, write_particles, tmp_path, capsys):
     pos = lattice_block(6, origin=(0.05, 0.0, 0.05))
     run = write_particles(tmp_path / "run.usdc", [(pos, np.zeros_like(pos)), (pos + [0, 0.01, 0], np.zeros_like(pos))],
                           color_by="speed")
@@ -69,7 +67,7 @@ def test_preview_command_particles_and_surface(tmp_path, capsys):
     (["--surface"], "--surface: no surface mesh"),
     (["-o", "{tmp}/x.jpg"], "--output: the output must end in .png"),
 ])
-def test_preview_errors(tmp_path, capsys, argv, message):
+def test_preview_errors(lattice_block, write_particles, tmp_path, capsys, argv, message):
     run = write_particles(tmp_path / "run.usdc", [(lattice_block(3), np.zeros((27, 3)))] * 2, walls=False)
     argv = [a.format(tmp=tmp_path) for a in argv]
     if "-o" not in argv:

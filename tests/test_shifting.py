@@ -15,18 +15,16 @@ R = 0.025
 DX = 2 * R
 
 
-def box(periodic: bool, dimension: int = 2):
-    """A unit 2D square (20 x 20 particles) or a 0.5 m 3D cube (10^3), periodic or free on every side,
-    no walls, no gravity."""
-    size = 1.0 if dimension == 2 else 0.5
-    scene = {
-        "simulation": {"dimension": dimension, "particle_radius": R, "gravity": [0] * dimension, "end_time": 1.0},
-        "fluid": {"viscosity": 0.0},
-        "fluid_blocks": [{"min": [0] * dimension, "max": [size] * dimension}],
-    }
-    if periodic:
-        scene["domain"] = {"min": [0] * dimension, "max": [size] * dimension, "periodic": list("xyz"[:dimension])}
-    return warpsph.Simulation(warpsph.parse_scene(scene))
+@pytest.fixture
+def box(periodic_box, device):
+    """box(periodic, dimension=2) -> a Simulation: a unit 2D square (20 x 20 particles) or a 0.5 m 3D cube
+    (10^3), periodic or free on every side, no walls, no gravity."""
+
+    def build(periodic: bool, dimension: int = 2):
+        size = 1.0 if dimension == 2 else 0.5
+        return warpsph.Simulation(periodic_box(r=R, size=size, dimension=dimension, periodic=periodic), device=device)
+
+    return build
 
 
 def shift(sim, strength: float, times: int = 1, **options):
@@ -50,7 +48,7 @@ def kernel_sum_spread(sim) -> float:
 
 
 @pytest.mark.parametrize("dimension", [2, 3])
-def test_a_uniform_lattice_is_left_where_it_is(dimension):
+def test_a_uniform_lattice_is_left_where_it_is(box, dimension):
     """Periodic lattice: grad C_i = 0 by symmetry, so no particle moves (float32 round-off: 1e-6 of 2r)."""
     sim = box(periodic=True, dimension=dimension)
     x0 = sim.fluid_numpy()["position"]
@@ -58,7 +56,7 @@ def test_a_uniform_lattice_is_left_where_it_is(dimension):
     assert np.abs(sim.fluid_numpy()["position"] - x0).max() < 1e-6 * DX
 
 
-def test_shifting_relaxes_a_disordered_arrangement():
+def test_shifting_relaxes_a_disordered_arrangement(box):
     """Periodic lattice jittered by up to 0.3 (2r) per axis, at rest: 100 passes at s = 0.04 make the
     density sums at least 4 x more uniform and raise the smallest particle distance by 0.2 (2r)
     (measured: spread of rho / rho0 0.120 -> 0.010, nearest pair 0.46 -> 0.87 of 2r); the particles stay at rest."""
@@ -86,7 +84,7 @@ def test_shifting_relaxes_a_disordered_arrangement():
     assert np.abs(f["velocity"]).max() == 0.0
 
 
-def test_a_linear_velocity_field_is_carried_exactly_and_free_surface_particles_stay():
+def test_a_linear_velocity_field_is_carried_exactly_and_free_surface_particles_stay(box):
     """Free 20 x 20 block (free surface all round) jittered by 0.2 (2r), velocity v = A x: after one pass
     every shifted particle holds v = A x at its new place (G_i is exact for linear fields; float32
     round-off: below 2e-6 m/s for |v| ~ 1 m/s); particles whose support is cut by the free surface (rho_i < 0.95 rho0) do not move
@@ -122,7 +120,7 @@ def test_shifting_key_is_validated(tmp_path, value, reason):
     assert "bad.toml" in str(e.value) and f"fluid.shifting: {reason}" in str(e.value), str(e.value)
 
 
-def test_a_linear_velocity_field_is_carried_exactly_in_3d():
+def test_a_linear_velocity_field_is_carried_exactly_in_3d(box):
     """The same in a free 10^3 cube jittered by 0.2 (2r): v = A x holds at the shifted places."""
     sim = box(periodic=False, dimension=3)
     rng = np.random.default_rng(7)
@@ -139,7 +137,7 @@ def test_a_linear_velocity_field_is_carried_exactly_in_3d():
     assert err < 2e-6, err
 
 
-def test_the_shift_scales_with_speed_times_dt_and_a_fluid_at_rest_stays():
+def test_the_shift_scales_with_speed_times_dt_and_a_fluid_at_rest_stays(box):
     """dx_i = -A h |v|_max dt grad C_i: a step of half the dt shifts half as far (the same shift per
     unit time, whatever limits the step), and with |v|_max = 0 nothing moves."""
     moves = []
@@ -161,14 +159,12 @@ def test_the_shift_scales_with_speed_times_dt_and_a_fluid_at_rest_stays():
     assert np.abs(rest).max() == 0.0
 
 
-def test_next_to_walls_a_couette_flow_is_carried_to_the_extrapolation_error():
+def test_next_to_walls_a_couette_flow_is_carried_to_the_extrapolation_error(couette_scene):
     """Plane Couette flow u = U y / H between a floor at rest and a lid at U (periodic in x, 2r = 0.02,
     H = 0.2), jittered by 0.15 (2r): after one pass the particles farther than h from the walls carry
     u exactly (float32), and next to the walls, where G_i takes the walls at the viscosity's Adami
     velocities 2 v_wall - v~_b, the error is a few per cent of |G| |dx| (measured: mean 1.7 %, max
     11 %; with the prescribed wall velocities instead 10 % and 34 %)."""
-    from test_walls import couette_scene
-
     height, speed = 0.2, 1.0
     sim = warpsph.Simulation(couette_scene(r=0.01, height=height, width=0.2))
     rng = np.random.default_rng(2)
@@ -214,7 +210,7 @@ def test_the_per_step_cap_keeps_a_strong_shift_stable():
     assert capped and all(f <= MAX_STEP_FACTOR * h * h * (1 + 1e-9) for f in capped)
 
 
-def test_the_cap_is_the_step_that_relaxes_the_stiffest_lattice_mode_without_overshoot():
+def test_the_cap_is_the_step_that_relaxes_the_stiffest_lattice_mode_without_overshoot(box):
     """Linearised about the periodic h = 4r lattice, one shift step s [m^2] multiplies a position mode by
     1 - s lambda. The stiffest mode has alternate columns moving against each other along x
     (displacement eps (-1)^ix e_x), with lambda h^2 = 15.96 from the kernel's Hessian
@@ -239,7 +235,7 @@ def test_the_cap_is_the_step_that_relaxes_the_stiffest_lattice_mode_without_over
         assert ratio == pytest.approx(expected, abs=0.01), (strength, ratio)
 
 
-def test_compressed_particles_are_left_to_the_pressure_solve():
+def test_compressed_particles_are_left_to_the_pressure_solve(box):
     """Periodic 20 x 20 lattice with its centre squeezed (positions within 0.2 m of the middle pulled in
     by up to 8 %), with the compression threshold 1.05 that warpsph.Simulation uses: particles whose
     kernel sum is above 1.05 rho0 do not move (the pressure solve is removing that compression;

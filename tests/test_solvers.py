@@ -6,22 +6,13 @@ import warpsph
 from warpsph.analytic import taylor_green_velocity
 
 
-def periodic_box(**solver):
-    return warpsph.parse_scene({
-        "simulation": {"dimension": 2, "particle_radius": 0.025, "gravity": [0, 0], "end_time": 1.0, "dt_max": 0.005},
-        "domain": {"min": [0, 0], "max": [1, 1], "periodic": ["x", "y"]},
-        "solver": {"name": "dfsph", **solver},
-        "fluid": {"viscosity": 0.01},
-        "fluid_blocks": [{"min": [0, 0], "max": [1, 1]}],
-    })
-
-
-def test_tension_solve_keeps_a_confined_box_incompressible():
+def test_tension_solve_keeps_a_confined_box_incompressible(periodic_box):
     """A fully periodic box (no free surface) stirred by a random divergent velocity field of 0.05 m/s:
     with tension = true (signed residuals, relaxation 0.5) the density error |rho - rho0| / rho0 stays
     below 1 % for 100 steps and the kinetic energy does not grow (viscosity only removes energy and
     the pressure solve only removes compression)."""
-    sim = warpsph.Simulation(periodic_box(tension=True, relaxation=0.5))
+    sim = warpsph.Simulation(periodic_box(r=0.025, solver={"name": "dfsph", "tension": True, "relaxation": 0.5},
+                                           fluid={"viscosity": 0.01}, simulation={"dt_max": 0.005}))
     rng = np.random.default_rng(0)
     n = sim.model.fluid_count
     v = np.zeros((n, 3))
@@ -38,7 +29,7 @@ def test_tension_solve_keeps_a_confined_box_incompressible():
     assert e <= e0
 
 
-def test_tension_solve_in_a_periodic_box_aims_at_the_mean_density():
+def test_tension_solve_in_a_periodic_box_aims_at_the_mean_density(periodic_box):
     """Inviscid Taylor-Green vortex u = U (sin kx cos ky, -cos kx sin ky), k = 2 pi, U = 0.1 m/s, in the
     unit periodic box (40 x 40, no walls): the exact kinetic energy is constant. The strain of the flow
     raises the kernel-sum density of the whole lattice above rho0 (measured +0.05 % by t = 0.2 s, +0.6 %
@@ -46,13 +37,8 @@ def test_tension_solve_in_a_periodic_box_aims_at_the_mean_density():
     max_iterations every step from t = 0.21 s and drains 88 % of the energy by t = 0.35 s (measured).
     With tension the box's solve aims at the mean density: every step converges (< max_iterations)
     and E/E0 >= 0.95 at t = 0.5 s (measured 0.974)."""
-    sim = warpsph.Simulation(warpsph.parse_scene({
-        "simulation": {"dimension": 2, "particle_radius": 1.0 / 80, "gravity": [0, 0], "end_time": 0.5, "dt_max": 0.01},
-        "domain": {"min": [0, 0], "max": [1, 1], "periodic": ["x", "y"]},
-        "solver": {"name": "dfsph", "tension": True, "relaxation": 0.5},
-        "fluid": {"viscosity": 0.0},
-        "fluid_blocks": [{"min": [0, 0], "max": [1, 1]}],
-    }))
+    sim = warpsph.Simulation(periodic_box(r=1.0 / 80, end_time=0.5, simulation={"dt_max": 0.01},
+                                          solver={"name": "dfsph", "tension": True, "relaxation": 0.5}))
     v = taylor_green_velocity(sim.fluid_numpy()["position"], 0.1)
     sim.set_fluid_numpy(velocity=v)
     iterations = []

@@ -6,32 +6,12 @@ from pxr import Sdf, Usd, UsdGeom, UsdShade
 
 from warpsph.cli import main
 from warpsph.io.surface import mesh_volume, particle_volume, read_surface, reconstruct
-from warpsph.io.usd import UsdWriter
 
 R = 0.01  # particle radius [m]
 
 
-def lattice_block(n, r=R, origin=(0.0, 0.0, 0.0)):
-    """n^3 particles on the 2r lattice filling [origin, origin + 2 r n]^3: positions (n^3, 3) [m]."""
-    g = (np.arange(n) + 0.5) * 2 * r
-    return np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + np.asarray(origin)
-
-
-def write_particles(path, frames, *, dimension=3, color_by="none", walls=True):
-    """A particle file as `warpsph run` writes it: frames = [(positions, velocities), ...]."""
-    with UsdWriter(path, fps=24, dimension=dimension, particle_radius=R, color_by=color_by) as w:
-        if walls:
-            w.add_box_wall("Tank", (0, 0, 0), (0.3, 0.3, 0.3), inside=True, faces=["-x", "+x", "-y", "-z", "+z"])
-            w.add_box_wall("Post", (0.25, 0, 0.25), (0.28, 0.1, 0.28), inside=False)
-        for k, (pos, vel) in enumerate(frames):
-            n = len(pos)
-            w.write_frame(k, positions=pos, velocities=vel, ids=np.arange(n),
-                          primvars={"vorticityMagnitude": np.linspace(0, 2, n, dtype=np.float32)})
-    return path
-
-
 @pytest.mark.parametrize("n", [6, 10])
-def test_default_parameters_give_a_watertight_mesh_within_10_percent(n):
+def test_default_parameters_give_a_watertight_mesh_within_10_percent(lattice_block, n):
     """A resting block (n^3 particles on the 2r lattice): the defaults give a closed mesh whose volume is
     within 10 % of N (2r)^3; normals point outwards."""
     pos = lattice_block(n)
@@ -47,7 +27,7 @@ def test_default_parameters_give_a_watertight_mesh_within_10_percent(n):
     assert len(m.normals) == len(m.vertices) and np.allclose(np.linalg.norm(m.normals, axis=1), 1, atol=1e-3)
 
 
-def test_velocities_are_interpolated_from_the_particles():
+def test_velocities_are_interpolated_from_the_particles(lattice_block):
     pos = lattice_block(6)
     vel = np.tile([0.5, -0.25, 0.0], (len(pos), 1))
     m = reconstruct(pos, vel, R)
@@ -55,7 +35,7 @@ def test_velocities_are_interpolated_from_the_particles():
     assert np.all(np.abs(m.velocities[:, 0] - 0.5) < 0.1)
 
 
-def test_surface_command_writes_a_time_sampled_mesh_layer(tmp_path, capsys):
+def test_surface_command_writes_a_time_sampled_mesh_layer(lattice_block, write_particles, tmp_path, capsys):
     pos = lattice_block(6, origin=(0.02, 0.0, 0.02))
     frames = [(pos + [0.01 * k, 0, 0], np.tile([0.24, 0, 0], (len(pos), 1))) for k in range(3)]
     frames.append((np.zeros((0, 3)), np.zeros((0, 3))))  # every particle gone: an empty mesh
@@ -104,7 +84,7 @@ def test_surface_command_writes_a_time_sampled_mesh_layer(tmp_path, capsys):
     assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]  # no private file left
 
 
-def test_surface_command_summary(tmp_path, capsys):
+def test_surface_command_summary(lattice_block, write_particles, tmp_path, capsys):
     run = write_particles(tmp_path / "run.usdc", [(lattice_block(6), np.zeros((216, 3)))] * 2, walls=False)
     assert main(["surface", str(run), "-o", str(tmp_path / "s.usda")]) == 0
     out = capsys.readouterr()
@@ -119,7 +99,7 @@ def test_surface_command_summary(tmp_path, capsys):
     (["-o", "{run}"], "--output: is the particle file itself"),
     (["-o", "{tmp}/out.obj"], "--output: the output must end in .usdc, .usda or .usd"),
 ])
-def test_surface_command_errors(tmp_path, capsys, argv, message):
+def test_surface_command_errors(lattice_block, write_particles, tmp_path, capsys, argv, message):
     run = write_particles(tmp_path / "run.usdc", [(lattice_block(3), np.zeros((27, 3)))] * 2, walls=False)
     argv = [a.format(run=run, tmp=tmp_path) for a in argv]
     assert main(["surface", str(run), "-q", *argv]) == 2
@@ -128,7 +108,7 @@ def test_surface_command_errors(tmp_path, capsys, argv, message):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.usdc"]
 
 
-def test_surface_command_refuses_2d_runs_and_other_files(tmp_path, capsys):
+def test_surface_command_refuses_2d_runs_and_other_files(lattice_block, write_particles, tmp_path, capsys):
     pos = lattice_block(3) * [1, 1, 0]
     run2d = write_particles(tmp_path / "flat.usdc", [(pos, np.zeros_like(pos))], dimension=2, walls=False)
     assert main(["surface", str(run2d), "-q"]) == 2
@@ -147,7 +127,7 @@ def _shader_inputs(material):
     return {i.GetBaseName(): i.Get() for i in shader.GetInputs()}
 
 
-def test_particle_file_binds_preview_surface_materials(tmp_path):
+def test_particle_file_binds_preview_surface_materials(lattice_block, write_particles, tmp_path):
     pos = lattice_block(3)
     run = write_particles(tmp_path / "run.usdc", [(pos, np.tile([0, 1.0, 0], (27, 1)))] * 2)
     stage = Usd.Stage.Open(str(run))
@@ -166,7 +146,7 @@ def test_particle_file_binds_preview_surface_materials(tmp_path):
 
 
 @pytest.mark.parametrize("color_by", ["speed", "vorticityMagnitude"])
-def test_display_color_by_a_primvar(tmp_path, color_by):
+def test_display_color_by_a_primvar(lattice_block, write_particles, tmp_path, color_by):
     pos = lattice_block(3)
     speeds = np.linspace(0, 1, 27)
     vel = np.zeros((27, 3))

@@ -272,7 +272,6 @@ def test_publish_without_hard_links(tmp_path, monkeypatch):
 CHILD = textwrap.dedent("""
     import sys, time
     import numpy as np
-    sys.path.insert(0, {repo!r})
     from warpsph.io.usd import UsdWriter
     path, n, sleep = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
     w = UsdWriter(path, fps=30, dimension=3, particle_radius=0.01)
@@ -290,9 +289,9 @@ CHILD = textwrap.dedent("""
 def _run_and_kill(tmp_path, suffix, n, sleep, frames_before_kill, extra_delay, tag):
     path = tmp_path / f"killed{tag}{suffix}"
     script = tmp_path / "child.py"
-    script.write_text(CHILD.format(repo=str(REPO)))
+    script.write_text(CHILD.format())
     proc = subprocess.Popen([sys.executable, str(script), str(path), str(n), str(sleep)],
-                            stdout=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     try:
         done = [proc.stdout.readline() for _ in range(frames_before_kill)]
         assert all(line.strip() for line in done), "child died early"
@@ -323,7 +322,7 @@ def test_killed_between_frames(tmp_path, suffix):
 def test_killed_during_saves(tmp_path):
     """No sleep and large frames, so most kills land inside a save (a plain in-place
     SdfLayer.Save of a .usdc corrupts the file in a sizeable fraction of such kills)."""
-    rng = np.random.default_rng()
+    rng = np.random.default_rng(0)
     for k in range(3):
         _run_and_kill(tmp_path, ".usdc", n=300_000, sleep=0.0, frames_before_kill=2,
                       extra_delay=float(rng.uniform(0, 0.3)), tag=str(k))

@@ -10,19 +10,7 @@ from warpsph.sampling import cavity_centerline_profiles
 U = 1.0
 
 
-def couette_scene(r=0.01, height=0.2, width=0.2, nu=0.05, end_time=2.0):
-    """Fluid between a static wall y = 0 and a wall y = H sliding at U in +x, periodic in x."""
-    return warpsph.parse_scene({
-        "simulation": {"dimension": 2, "particle_radius": r, "gravity": [0, 0], "end_time": end_time, "fps": 5},
-        "domain": {"min": [0, -0.1], "max": [width, height + 0.1], "periodic": ["x"]},
-        "fluid": {"viscosity": nu},
-        "fluid_blocks": [{"min": [0, 0], "max": [width, height]}],
-        "walls": [{"name": "Bottom", "min": [0, 0], "max": [width, height], "faces": ["-y"], "layers": 2},
-                  {"name": "Top", "min": [0, 0], "max": [width, height], "faces": ["+y"], "velocity": [U, 0], "layers": 2}],
-    })
-
-
-def test_couette_profile_is_linear_with_no_slip_at_both_walls():
+def test_couette_profile_is_linear_with_no_slip_at_both_walls(couette_scene):
     """Steady plane Couette flow: u(y) = U y / H, v = 0. After 2.5 diffusion times H^2 / nu the
     transient has decayed to exp(-pi^2 2.5) ~ 2e-11; the least-squares line through the row means must
     have slope U / H within 2 % and cross u = 0 within r / 4 of the wall surface y = 0 (no-slip where the
@@ -140,7 +128,7 @@ def density_rate_and_difference(sim, delta, move):
     return rate.numpy().astype(np.float64), (rho[delta] - rho[-delta]) / (2.0 * delta)
 
 
-def test_density_rate_is_the_rate_of_the_density_sum_under_a_sliding_lid():
+def test_density_rate_is_the_rate_of_the_density_sum_under_a_sliding_lid(couette_scene):
     """D rho_i / Dt = d/dt (sum_j m W_ij + sum_b psi_b W_ib). A sliding lid keeps its particles in place,
     so it enters the rate with dx_b/dt = 0, not with its velocity U (which only the no-slip viscosity and
     the curls see). Couette set-up (lid at U = 1 m/s), the fluid lattice shifted by r / 2 along the
