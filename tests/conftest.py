@@ -65,11 +65,12 @@ def load_script():
 def periodic_box():
     """periodic_box(r=, size=1.0, dimension=2, ...) -> a Scene: a box [0, size]^d filled with fluid, no
     gravity, no walls; periodic on every axis (domain = the box) or free (no domain table) with
-    periodic=False. solver: a [solver] table or None (the default solver); fluid: the [fluid] table;
-    simulation: extra [simulation] keys; overrides: `--set` strings applied before parsing."""
+    periodic=False; domain: an explicit [domain] table instead. solver: a [solver] table or None (the
+    default solver); fluid: the [fluid] table; simulation: extra [simulation] keys; walls: the [[walls]]
+    list; overrides: `--set` strings applied before parsing; path: the scene's file name in messages."""
 
     def build(*, r, size=1.0, dimension=2, periodic=True, end_time=1.0, solver=None, fluid=None,
-              simulation=None, overrides=()):
+              simulation=None, domain=None, walls=None, overrides=(), path=None):
         d = dimension
         data = {
             "simulation": {"dimension": d, "particle_radius": r, "gravity": [0] * d, "end_time": end_time,
@@ -77,13 +78,17 @@ def periodic_box():
             "fluid": dict(fluid) if fluid is not None else {"viscosity": 0.0},
             "fluid_blocks": [{"min": [0] * d, "max": [size] * d}],
         }
-        if periodic:
+        if domain is not None:
+            data["domain"] = dict(domain)
+        elif periodic:
             data["domain"] = {"min": [0] * d, "max": [size] * d, "periodic": list("xyz"[:d])}
         if solver is not None:
             data["solver"] = dict(solver)
+        if walls is not None:
+            data["walls"] = list(walls)
         if overrides:
             data = warpsph.scene.apply_overrides(data, list(overrides), None)
-        return warpsph.parse_scene(data)
+        return warpsph.parse_scene(data, path) if path is not None else warpsph.parse_scene(data)
 
     return build
 
@@ -108,11 +113,14 @@ def taylor_green_run(periodic_box, device):
 @pytest.fixture(scope="session")
 def tank_2d():
     """tank_2d(r=, block=(min, max), tank=(min, max) or None, ...) -> a Scene: one 2D fluid block
-    (with an initial velocity if given) in a closed box wall "Tank" (none with tank=None)."""
+    (with an initial velocity if given) in a closed box wall "Tank" (none with tank=None, other walls
+    with walls=[...]); domain: a [domain] table."""
 
     def build(*, r, block, tank=((0, 0), (1, 1)), velocity=None, fluid=None, solver=None, simulation=None,
-              path=None):
+              domain=None, walls=None, path=None):
         data = {"simulation": {"dimension": 2, "particle_radius": r, **(simulation or {})}}
+        if domain is not None:
+            data["domain"] = dict(domain)
         if solver is not None:
             data["solver"] = dict(solver)
         data["fluid"] = dict(fluid or {})
@@ -120,9 +128,29 @@ def tank_2d():
         if velocity is not None:
             fluid_block["velocity"] = list(velocity)
         data["fluid_blocks"] = [fluid_block]
-        if tank is not None:
+        if walls is not None:
+            data["walls"] = list(walls)
+        elif tank is not None:
             data["walls"] = [{"name": "Tank", "min": list(tank[0]), "max": list(tank[1])}]
         return warpsph.parse_scene(data, path) if path is not None else warpsph.parse_scene(data)
+
+    return build
+
+
+@pytest.fixture(scope="session")
+def tank_3d():
+    """tank_3d(obstacle, r=0.05, end_time=0.5, block=, box=, fluid=, simulation=) -> a scene table (dict,
+    for parse_scene): a 3D fluid block in the closed box wall "Box" around one obstacle."""
+
+    def build(obstacle, *, r=0.05, end_time=0.5, block=((-0.9, 0.0, -0.4), (-0.3, 0.6, 0.4)),
+              box=("Box", (-1, 0, -0.5), (1, 1.2, 0.5)), fluid=None, simulation=None):
+        return {
+            "simulation": {"dimension": 3, "particle_radius": r, "end_time": end_time, "fps": 10, **(simulation or {})},
+            "fluid": dict(fluid) if fluid is not None else {"viscosity": 0.01},
+            "fluid_blocks": [{"min": list(block[0]), "max": list(block[1])}],
+            "walls": [{"name": box[0], "min": list(box[1]), "max": list(box[2])}],
+            "obstacles": [obstacle],
+        }
 
     return build
 

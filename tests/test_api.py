@@ -32,10 +32,10 @@ def scene(tank_2d):
     return build
 
 
-def test_fluid_numpy_keys_and_shapes(scene):
+def test_fluid_numpy_keys_and_shapes(device, scene):
     """fluid_numpy(): position, velocity, vorticity (n, 3); density, pressure, mass, id (n,); ids 0..n-1;
     positions at the block's lattice (first layer r from the block faces), z = 0 in 2D."""
-    sim = Simulation(scene(), device="cpu")
+    sim = Simulation(scene(), device=device)
     f = sim.fluid_numpy()
     n = sim.model.fluid_count
     assert n == 48
@@ -52,13 +52,13 @@ def test_fluid_numpy_keys_and_shapes(scene):
     assert np.all(np.isfinite(f["density"])) and np.all(f["density"] > 0)
 
 
-def test_stable_id_order_across_reordering(scene):
+def test_stable_id_order_across_reordering(device, scene):
     """reorder_interval = 1 (cell sort before every step) permutes the state arrays, yet fluid_numpy() stays in
     id order and every id's position follows its own motion: a free block (no walls, no gravity) translating
     at v0 = (0.3, -0.1) m/s has x_id(t) = x_id(0) + v0 t (pressure and viscosity vanish for a uniform velocity),
     within float32 round-off of the positions (1e-6 m)."""
     v0 = np.array([0.3, -0.1, 0.0])
-    sim = Simulation(scene(gravity=False, walls=False, velocity=tuple(v0[:2]), reorder_interval=1), device="cpu")
+    sim = Simulation(scene(gravity=False, walls=False, velocity=tuple(v0[:2]), reorder_interval=1), device=device)
     x0 = sim.fluid_numpy()["position"]
     for _ in range(5):
         sim.step()
@@ -70,10 +70,10 @@ def test_stable_id_order_across_reordering(scene):
     np.testing.assert_allclose(f["velocity"], np.tile(v0, (len(x0), 1)), rtol=0, atol=1e-5)
 
 
-def test_set_fluid_numpy_round_trip(scene):
+def test_set_fluid_numpy_round_trip(device, scene):
     """set_fluid_numpy(velocity=, position=) in id order, after the state was permuted, reads back the same
     arrays (float32 storage: rel 1e-7); a step then moves each id by its own velocity."""
-    sim = Simulation(scene(gravity=False, walls=False, reorder_interval=1), device="cpu")
+    sim = Simulation(scene(gravity=False, walls=False, reorder_interval=1), device=device)
     sim.step()  # permute the internal order first
     n = sim.model.fluid_count
     rng = np.random.default_rng(0)
@@ -87,9 +87,9 @@ def test_set_fluid_numpy_round_trip(scene):
 
 
 @pytest.mark.parametrize("bad", ["nan", "inf", "shape", "key"])
-def test_set_fluid_numpy_refuses_bad_input(scene, bad):
+def test_set_fluid_numpy_refuses_bad_input(device, scene, bad):
     """Non-finite values, a wrong shape or an unknown field raise WarpsphError and leave the state unchanged."""
-    sim = Simulation(scene(), device="cpu")
+    sim = Simulation(scene(), device=device)
     before = sim.fluid_numpy()
     n = sim.model.fluid_count
     v = np.zeros((n, 3))
@@ -110,11 +110,11 @@ def test_set_fluid_numpy_refuses_bad_input(scene, bad):
     np.testing.assert_array_equal(after["velocity"], before["velocity"])
 
 
-def test_run_writes_usd_with_primvars(scene, tmp_path):
+def test_run_writes_usd_with_primvars(device, scene, tmp_path):
     """run(output=x.usdc) to t = 0.2 s at 20 fps: 5 frames in id order holding density, pressure, vorticity,
     vorticityMagnitude = |vorticity|; the last frame equals fluid_numpy() (float32 storage); the
     diagnostics CSV lies beside it; frame_diagnostics has one entry per frame."""
-    sim = Simulation(scene(), device="cpu")
+    sim = Simulation(scene(), device=device)
     out = tmp_path / "x.usdc"
     summary = sim.run(output=out)
     assert summary.frames == 5 and summary.simulated_time == pytest.approx(0.2)
@@ -135,7 +135,7 @@ def test_run_writes_usd_with_primvars(scene, tmp_path):
     assert [d["frame"] for d in sim.frame_diagnostics] == [0, 1, 2, 3, 4]
 
 
-def test_ctrl_c_while_a_frame_is_written_keeps_usd_and_csv_in_step(scene, tmp_path, monkeypatch):
+def test_ctrl_c_while_a_frame_is_written_keeps_usd_and_csv_in_step(device, scene, tmp_path, monkeypatch):
     """SIGINT arriving between a frame's USD sample and its diagnostics row (the CI race of stop 5) is
     held until the frame is whole: the run stops as interrupted after that frame, and the USD file and
     the CSV hold the same frames."""
@@ -153,7 +153,7 @@ def test_ctrl_c_while_a_frame_is_written_keeps_usd_and_csv_in_step(scene, tmp_pa
             os.kill(os.getpid(), signal.SIGINT)
 
     monkeypatch.setattr(usd_mod.UsdWriter, "write_frame", write_then_interrupt)
-    sim = Simulation(scene(), device="cpu")
+    sim = Simulation(scene(), device=device)
     out = tmp_path / "x.usdc"
     before = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal (a background job ignores it)
     try:
@@ -165,10 +165,10 @@ def test_ctrl_c_while_a_frame_is_written_keeps_usd_and_csv_in_step(scene, tmp_pa
     assert read_frames(out)["frames"] == 3 and [int(float(r["frame"])) for r in rows] == [0, 1, 2]
 
 
-def test_blow_up_raises_and_keeps_frames(scene, tmp_path):
+def test_blow_up_raises_and_keeps_frames(device, scene, tmp_path):
     """A velocity of 1e6 m/s injected after 0.1 s (from the progress callback) makes the run stop with a
     SimulationError naming the step and the time; the frames written before (t = 0, 0.05, 0.1) are readable."""
-    sim = Simulation(scene(end_time=0.5), device="cpu")
+    sim = Simulation(scene(end_time=0.5), device=device)
     out = tmp_path / "blow.usda"
     state = {}
 
@@ -191,14 +191,14 @@ def test_blow_up_raises_and_keeps_frames(scene, tmp_path):
     assert np.all(np.abs(fr["positions"][0][:, 0]) < 0.6)
 
 
-def test_wcsph_blow_up_with_huge_time_step(scene, tmp_path):
+def test_wcsph_blow_up_with_huge_time_step(device, scene, tmp_path):
     """WCSPH with a 1 m/s speed of sound and dt_max = 0.05 s (cfl = 1) is far too stiff-unstable for
     a 2r = 4 cm lattice falling in gravity: the run stops with a SimulationError (non-finite or runaway
     density error), not a crash or a silent NaN; frames before the stop stay readable."""
     data = scene(solver="wcsph", end_time=2.0).data
     data["simulation"].update(dt_max=0.05, cfl=1.0)
     data["solver"] = {"name": "wcsph", "speed_of_sound": 1.0, "clamp_negative_pressure": False}
-    sim = Simulation(parse_scene(data, "stiff.toml"), device="cpu")
+    sim = Simulation(parse_scene(data, "stiff.toml"), device=device)
     out = tmp_path / "stiff.usdc"
     with pytest.raises(SimulationError) as info:
         sim.run(output=out)

@@ -49,18 +49,21 @@ def test_checkpoint_of_another_method_is_refused(small_scene, tmp_path):
         b.load_checkpoint(tmp_path / "bad.npz")
 
 
-def obstacle_scene_3d():
-    """A coarse 3D dam break (about 200 particles) onto a sphere obstacle, micropolar spin, reordering."""
-    return warpsph.parse_scene({
-        "simulation": {"dimension": 3, "particle_radius": 0.05, "end_time": 0.3, "fps": 20, "reorder_interval": 4},
-        "fluid": {"viscosity": 0.01, "xsph": 0.02, "vorticity": "micropolar"},
-        "fluid_blocks": [{"min": [-0.5, 0.0, -0.25], "max": [-0.1, 0.5, 0.25]}],
-        "walls": [{"name": "Box", "min": [-0.6, 0.0, -0.3], "max": [0.6, 0.8, 0.3]}],
-        "obstacles": [{"name": "Ball", "primitive": "sphere", "radius": 0.12, "translate": [0.25, 0.12, 0.0]}],
-    })
+@pytest.fixture
+def obstacle_scene_3d(tank_3d):
+    """obstacle_scene_3d() -> a coarse 3D dam break (about 200 particles) onto a sphere obstacle, micropolar
+    spin, reordering."""
+
+    def build():
+        return warpsph.parse_scene(tank_3d(
+            {"name": "Ball", "primitive": "sphere", "radius": 0.12, "translate": [0.25, 0.12, 0.0]},
+            r=0.05, end_time=0.3, block=((-0.5, 0.0, -0.25), (-0.1, 0.5, 0.25)), box=("Box", (-0.6, 0.0, -0.3), (0.6, 0.8, 0.3)),
+            fluid={"viscosity": 0.01, "xsph": 0.02, "vorticity": "micropolar"}, simulation={"fps": 20, "reorder_interval": 4}))
+
+    return build
 
 
-def test_resume_after_run_in_3d_is_bitwise(tmp_path, monkeypatch):
+def test_resume_after_run_in_3d_is_bitwise(obstacle_scene_3d, tmp_path, monkeypatch):
     """3D, mesh obstacle, micropolar spin, one thread: run() to 0.15 s, checkpoint, run() on to 0.3 s;
     a fresh Simulation that loads the checkpoint and runs to 0.3 s ends bit for bit equal (the
     checkpoint keeps the live cell order, the reorder phase and the solvers' warm starts)."""

@@ -44,11 +44,11 @@ def assert_inside(x, lo, hi, r, d):
 
 
 @pytest.fixture(scope="module")
-def front_2d():
+def front_2d(device):
     end = T_MAX * 1.04 / math.sqrt(2 * G / A)  # a little past T = 3 so the last reference point interpolates
     scene = load_scene(ROOT / "scenes" / "dam_break_2d.toml",
                        overrides=[f"simulation.particle_radius={R2D}", f"simulation.end_time={end}"])
-    sim = Simulation(scene, device="cpu")
+    sim = Simulation(scene, device=device)
     T, Z = [0.0], [surge_front(sim.state.position.numpy(), R2D) / A]
     while sim.time < end:
         sim.step()

@@ -43,18 +43,12 @@ def test_density_errors_report_compression_and_expansion():
     assert d["spin_energy"] == pytest.approx(0.5 * 1.0 * 2.0 * 9.0)  # 1/2 m Theta sum |omega|^2
 
 
-def test_angular_momentum_does_not_jump_when_particles_cross_a_periodic_boundary():
+def test_angular_momentum_does_not_jump_when_particles_cross_a_periodic_boundary(periodic_box):
     """A periodic channel in uniform flow along x (no forces act: no gravity, no viscosity): particles leave at
     x = 1 and come back at x = 0. With wrapped positions the orbital angular momentum about the centre of mass
     jumps by m L v_y at every crossing (about 1e-2 M U L per frame here); unwrapped it stays within 1e-3 M U L."""
-    data = {
-        "simulation": {"dimension": 2, "particle_radius": 0.025, "gravity": [0, 0], "end_time": 0.5, "fps": 20},
-        "domain": {"min": [0, 0], "max": [1, 1], "periodic": ["x", "y"]},
-        "solver": {"name": "dfsph", "tension": True},
-        "fluid": {"viscosity": 0.0},
-        "fluid_blocks": [{"min": [0, 0], "max": [1, 1]}],
-    }
-    sim = warpsph.Simulation(warpsph.parse_scene(data))
+    sim = warpsph.Simulation(periodic_box(r=0.025, end_time=0.5, simulation={"fps": 20},
+                                          solver={"name": "dfsph", "tension": True}))
     x = sim.fluid_numpy()["position"]
     v = np.zeros_like(x)
     v[:, 0] = 1.0

@@ -7,19 +7,20 @@ from warpsph.diagnostics import read_diagnostics
 from warpsph.io.usd import read_frames
 
 
-def spill_scene():
+@pytest.fixture
+def spill_scene(tank_2d):
     """2D: a 0.3 m column poured sideways onto a floor slab with no side walls: part of the fluid runs
     off the edge and falls until it is more than removal_margin x the domain's size below it."""
-    return warpsph.parse_scene({
-        "simulation": {"dimension": 2, "particle_radius": 0.02, "end_time": 1.2, "fps": 10},
-        "domain": {"removal_margin": 0.1},
-        "fluid": {"viscosity": 0.01},
-        "fluid_blocks": [{"min": [0.0, 0.05], "max": [0.2, 0.3], "velocity": [2.0, 0.0]}],
-        "walls": [{"name": "Floor", "min": [-0.1, -0.05], "max": [0.5, 0.0], "inside": False}],
-    })
+
+    def build():
+        return tank_2d(r=0.02, block=((0.0, 0.05), (0.2, 0.3)), velocity=(2.0, 0.0), fluid={"viscosity": 0.01},
+                       simulation={"end_time": 1.2, "fps": 10}, domain={"removal_margin": 0.1},
+                       walls=[{"name": "Floor", "min": [-0.1, -0.05], "max": [0.5, 0.0], "inside": False}])
+
+    return build
 
 
-def test_particles_that_leave_the_domain_are_removed_and_counted(tmp_path):
+def test_particles_that_leave_the_domain_are_removed_and_counted(spill_scene, tmp_path):
     sim = warpsph.Simulation(spill_scene())
     n0, mass = sim.model.fluid_count, sim.model.particle_mass
     summary = sim.run(output=tmp_path / "spill.usdc")
@@ -40,7 +41,7 @@ def test_particles_that_leave_the_domain_are_removed_and_counted(tmp_path):
     assert [len(p) for p in frames["positions"]] == list(diag["fluid_particles"].astype(int))
 
 
-def test_checkpoint_after_removal_resumes(tmp_path, monkeypatch):
+def test_checkpoint_after_removal_resumes(spill_scene, tmp_path, monkeypatch):
     """A checkpoint taken after particles were removed loads into a fresh Simulation of the scene
     (compacted to the same particles) and steps on bit for bit (one thread)."""
     monkeypatch.setenv("WARPSPH_CPU_THREADS", "1")
@@ -57,7 +58,7 @@ def test_checkpoint_after_removal_resumes(tmp_path, monkeypatch):
     np.testing.assert_array_equal(a.fluid_numpy(refresh=False)["position"], b.fluid_numpy(refresh=False)["position"])
 
 
-def test_a_particle_thrown_out_far_faster_than_gravity_allows_is_a_blow_up():
+def test_a_particle_thrown_out_far_faster_than_gravity_allows_is_a_blow_up(spill_scene):
     """A particle leaving at 30 m/s (set after start-up; falling through the box gives about 4 m/s)
     stops the run with the blow-up error instead of being removed quietly."""
     from warpsph.errors import SimulationError

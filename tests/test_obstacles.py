@@ -13,16 +13,6 @@ from warpsph.io.usd import read_frames
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def tank_scene(obstacle, *, r=0.05, end_time=0.5, block=((-0.9, 0.0, -0.4), (-0.3, 0.6, 0.4))):
-    return {
-        "simulation": {"dimension": 3, "particle_radius": r, "end_time": end_time, "fps": 10},
-        "fluid": {"viscosity": 0.01},
-        "fluid_blocks": [{"min": list(block[0]), "max": list(block[1])}],
-        "walls": [{"name": "Box", "min": [-1, 0, -0.5], "max": [1, 1.2, 0.5]}],
-        "obstacles": [obstacle],
-    }
-
-
 @pytest.mark.parametrize("obstacle,key,reason", [
     ({"primitive": "sphere"}, "obstacles[0].radius", "missing"),
     ({"primitive": "sphere", "radius": -1.0}, "obstacles[0].radius", "must be > 0"),
@@ -34,15 +24,15 @@ def tank_scene(obstacle, *, r=0.05, end_time=0.5, block=((-0.9, 0.0, -0.4), (-0.
     ({"primitive": "box", "size": [1, 1, 1], "rotate_euler": [0, 0, 90], "rotate_angle": 10.0}, "obstacles[0].rotate_euler", "not both"),
     ({"primitive": "sphere", "radius": 0.2, "spacing": 1e-5}, "obstacles[0].spacing", "at least r/4"),
 ])
-def test_bad_obstacles_are_one_line_scene_errors(obstacle, key, reason, tmp_path):
+def test_bad_obstacles_are_one_line_scene_errors(tank_3d, obstacle, key, reason, tmp_path):
     with pytest.raises(SceneError) as e:
-        warpsph.parse_scene(tank_scene(obstacle), path=tmp_path / "scene.toml")
+        warpsph.parse_scene(tank_3d(obstacle), path=tmp_path / "scene.toml")
     msg = str(e.value)
     assert "\n" not in msg and key in msg and reason in msg and "scene.toml" in msg
 
 
-def test_obstacle_in_2d_is_refused():
-    data = tank_scene({"primitive": "sphere", "radius": 0.1})
+def test_obstacle_in_2d_is_refused(tank_3d):
+    data = tank_3d({"primitive": "sphere", "radius": 0.1})
     data["simulation"]["dimension"] = 2
     data["fluid_blocks"] = [{"min": [-0.9, 0.0], "max": [-0.3, 0.6]}]
     data["walls"] = [{"name": "Box", "min": [-1, 0], "max": [1, 1.2]}]
@@ -50,20 +40,20 @@ def test_obstacle_in_2d_is_refused():
         warpsph.parse_scene(data)
 
 
-def test_obstacle_swallowing_the_fluid_is_refused():
-    scene = warpsph.parse_scene(tank_scene({"primitive": "box", "size": [0.8, 0.8, 0.9], "translate": [-0.6, 0.3, 0.0]}))
+def test_obstacle_swallowing_the_fluid_is_refused(tank_3d):
+    scene = warpsph.parse_scene(tank_3d({"primitive": "box", "size": [0.8, 0.8, 0.9], "translate": [-0.6, 0.3, 0.0]}))
     with pytest.raises(SceneError, match="swallows the whole fluid"):
         warpsph.Simulation(scene)
 
 
-def test_fluid_is_shaped_by_the_obstacle():
+def test_fluid_is_shaped_by_the_obstacle(tank_3d):
     """Fluid lattice points inside a solid sphere, or closer than r to its samples, are left out: every
     remaining particle centre is at least r outside the sphere surface (|x - c| >= R + r - r/2 with the
     sampling tolerance), and the count drops by about the sphere's volume / (2r)^3."""
     r, R = 0.04, 0.15
     c = np.array([-0.6, 0.3, 0.0])
-    full = warpsph.Simulation(warpsph.parse_scene(tank_scene({"primitive": "sphere", "radius": 0.01, "translate": [0.8, 1.0, 0.4]}, r=r)))
-    cut = warpsph.Simulation(warpsph.parse_scene(tank_scene({"primitive": "sphere", "radius": R, "translate": list(c)}, r=r)))
+    full = warpsph.Simulation(warpsph.parse_scene(tank_3d({"primitive": "sphere", "radius": 0.01, "translate": [0.8, 1.0, 0.4]}, r=r)))
+    cut = warpsph.Simulation(warpsph.parse_scene(tank_3d({"primitive": "sphere", "radius": R, "translate": list(c)}, r=r)))
     x = cut.fluid_numpy(refresh=False)["position"]
     assert np.linalg.norm(x - c, axis=1).min() >= R + 0.5 * r
     removed = full.model.fluid_count - cut.model.fluid_count
@@ -136,7 +126,7 @@ def test_dam_break_onto_an_obstacle_leaks_nothing(tmp_path, motion):
     assert read_frames(out)["frames"] == 6
 
 
-def test_sampled_boundary_is_cached(tmp_path, monkeypatch):
+def test_sampled_boundary_is_cached(tank_3d, tmp_path, monkeypatch):
     """The sampled boundary is cached by mesh content, transform, spacing and layers: a rebuild of the
     same scene is a cache hit with identical samples; another spacing or placement is a miss."""
     monkeypatch.setenv("WARPSPH_CACHE", str(tmp_path / "cache"))
@@ -144,7 +134,7 @@ def test_sampled_boundary_is_cached(tmp_path, monkeypatch):
 
     def build(**extra):
         ob = {"primitive": "sphere", "radius": 0.15, "translate": [0.4, 0.3, 0.0], **extra}
-        builder = ModelBuilder(warpsph.parse_scene(tank_scene(ob)))
+        builder = ModelBuilder(warpsph.parse_scene(tank_3d(ob)))
         return builder._obstacle_samples()[0], builder.cache_hits[0]
 
     first, hit1 = build()
@@ -155,13 +145,13 @@ def test_sampled_boundary_is_cached(tmp_path, monkeypatch):
     assert not build(translate=[0.41, 0.3, 0.0])[1]
 
 
-def test_fluid_block_from_a_closed_mesh():
+def test_fluid_block_from_a_closed_mesh(tank_3d):
     """A fluid block given as a sphere primitive is the 2r lattice inside the sphere, no particle centre
     closer than r to the surface (within the surface sampling tolerance 0.35 r): |x - c| <= R - 0.65 r,
     and the count approaches the volume (4/3 pi (R - r)^3) / (2r)^3 within 20 % at R = 8 r."""
     r, R = 0.025, 0.2
     c = [-0.5, 0.4, 0.0]
-    data = tank_scene({"primitive": "box", "size": [0.1, 0.1, 0.1], "translate": [0.7, 0.1, 0.3]}, r=r)
+    data = tank_3d({"primitive": "box", "size": [0.1, 0.1, 0.1], "translate": [0.7, 0.1, 0.3]}, r=r)
     data["fluid_blocks"] = [{"primitive": "sphere", "radius": R, "translate": c, "velocity": [1, 0, 0]}]
     scene = warpsph.parse_scene(data)
     sim = warpsph.Simulation(scene)
@@ -174,12 +164,12 @@ def test_fluid_block_from_a_closed_mesh():
     assert scene.to_dict()["fluid_blocks"][0]["primitive"] == "sphere"
 
 
-def test_fluid_block_from_an_open_mesh_is_refused(tmp_path):
+def test_fluid_block_from_an_open_mesh_is_refused(tank_3d, tmp_path):
     import trimesh
 
     plane = trimesh.Trimesh([[0, 0, 0], [0.3, 0, 0], [0, 0.3, 0]], [[0, 1, 2]])
     plane.export(tmp_path / "plane.obj")
-    data = tank_scene({"primitive": "sphere", "radius": 0.05, "translate": [0.7, 0.1, 0.3]})
+    data = tank_3d({"primitive": "sphere", "radius": 0.05, "translate": [0.7, 0.1, 0.3]})
     data["fluid_blocks"] = [{"mesh": "plane.obj"}]
     with pytest.raises(SceneError, match="not watertight"):
         warpsph.parse_scene(data, path=tmp_path / "scene.toml")
@@ -220,14 +210,14 @@ def test_rotating_paddle_spins_the_fluid_in_its_own_sense(tmp_path):
     assert x[0] == pytest.approx(np.cos(1.6), abs=1e-4) and x[2] == pytest.approx(-np.sin(1.6), abs=1e-4)
 
 
-def test_keyframed_obstacle_follows_its_keys(tmp_path):
+def test_keyframed_obstacle_follows_its_keys(tank_3d, tmp_path):
     """Keyframes: a box moved 0.2 m along +x and turned 90 degrees about y between t = 0.2 s and 0.6 s.
     Between keys the pivot moves at (0.2 / 0.4) m/s and the box turns at (pi / 2) / 0.4 rad/s, so a
     boundary particle's velocity is v + omega x (x - c); before the first key it rests. The USD file
     time-samples the transform: at t = 0.6 s the point pivot + (0.1, 0, 0) maps to pivot + (0.2, 0, -0.1)."""
     ob = {"name": "Gate", "primitive": "box", "size": [0.2, 0.3, 0.04], "translate": [0.3, 0.3, 0.0],
           "keyframes": [{"time": 0.2}, {"time": 0.6, "translate": [0.2, 0, 0], "rotate_axis": [0, 1, 0], "rotate_angle": 90.0}]}
-    data = tank_scene(ob, r=0.05, end_time=0.6)
+    data = tank_3d(ob, r=0.05, end_time=0.6)
     data["simulation"]["fps"] = 10
     sim = warpsph.Simulation(warpsph.parse_scene(data))
     g = sim.model.boundary_groups[-1]
@@ -252,7 +242,7 @@ def test_keyframed_obstacle_follows_its_keys(tmp_path):
     np.testing.assert_allclose(q, p0 + [0.2, 0, -0.1], atol=1e-5)
 
 
-def test_bad_keyframes_are_scene_errors():
+def test_bad_keyframes_are_scene_errors(tank_3d):
     """Keyframe errors, including a turn of half a turn or more between keys (poses are interpolated the
     short way round, so 270 degrees would play as -90): one SceneError each."""
     base = {"primitive": "box", "size": [0.2, 0.3, 0.04], "translate": [0.3, 0.3, 0.0]}
@@ -262,9 +252,9 @@ def test_bad_keyframes_are_scene_errors():
                         ([{"time": 0.0, "rotate_axis": y, "rotate_angle": 100.0},
                           {"time": 1.0, "rotate_axis": y, "rotate_angle": -100.0}], "turns 200.0 degrees")):
         with pytest.raises(SceneError, match=match):
-            warpsph.parse_scene(tank_scene({**base, "keyframes": keys}))
+            warpsph.parse_scene(tank_3d({**base, "keyframes": keys}))
     with pytest.raises(SceneError, match="not both"):
-        warpsph.parse_scene(tank_scene({**base, "angular_velocity": [0, 1, 0], "keyframes": [{"time": 0}, {"time": 1}]}))
+        warpsph.parse_scene(tank_3d({**base, "angular_velocity": [0, 1, 0], "keyframes": [{"time": 0}, {"time": 1}]}))
 
 
 def test_obstacle_errors_through_the_cli(tmp_path, capsys):

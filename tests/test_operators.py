@@ -24,7 +24,6 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warpsph.scene import parse_scene
 from warpsph.simulation import Simulation
 from warpsph.sph import cubic_w_numpy, curl_velocity_kernel, divergence_kernel, gradient_kernel, lattice_kernel_sum
 
@@ -33,22 +32,13 @@ H = 4 * R
 RHO0 = 1000.0
 
 
-def block_scene(d):
+@pytest.fixture(scope="module", params=[2, 3], ids=["2d", "3d"])
+def block(request, periodic_box, device):
+    d = request.param
     n = 16 if d == 2 else 12  # particles per axis; interior (> h = 2 spacings from the surface): 12^2 / 8^3
     L = n * 2 * R
-    data = {
-        "simulation": {"dimension": d, "particle_radius": R, "gravity": [0.0] * d, "end_time": 1.0},
-        "fluid": {"rest_density": RHO0},
-        "fluid_blocks": [{"min": [0.0] * d, "max": [L] * d}],
-    }
-    return parse_scene(data, "operators.toml"), L
-
-
-@pytest.fixture(scope="module", params=[2, 3], ids=["2d", "3d"])
-def block(request):
-    d = request.param
-    scene, L = block_scene(d)
-    sim = Simulation(scene, device="cpu")
+    scene = periodic_box(r=R, size=L, dimension=d, periodic=False, fluid={"rest_density": RHO0}, path="operators.toml")
+    sim = Simulation(scene, device=device)
     solver, state = sim.solver, sim.state
     solver.update_neighbors(state)
     solver.compute_density(state)
@@ -74,9 +64,9 @@ def run_kernel(kernel, block, field, out_dtype):
     sim = block["sim"]
     n = sim.model.fluid_count
     dtype = float if field.ndim == 1 else wp.vec3
-    f = wp.array(field.astype(np.float32), dtype=dtype, device="cpu")
-    out = wp.zeros(n, dtype=out_dtype, device="cpu")
-    wp.launch(kernel, dim=n, inputs=[sim.solver.ctx, sim.state.position, f, sim.state.density], outputs=[out], device="cpu")
+    f = wp.array(field.astype(np.float32), dtype=dtype, device=sim.device)
+    out = wp.zeros(n, dtype=out_dtype, device=sim.device)
+    wp.launch(kernel, dim=n, inputs=[sim.solver.ctx, sim.state.position, f, sim.state.density], outputs=[out], device=sim.device)
     return out.numpy().astype(np.float64)
 
 

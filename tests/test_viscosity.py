@@ -13,15 +13,18 @@ from warpsph.analytic import taylor_green_energy, taylor_green_velocity
 from warpsph.simulation import Simulation
 
 
-def free_block(d: int, n: int, operator: str, r: float = 0.01):
-    """A fluid block of n^d particles without walls or gravity (nu = 1), for one force evaluation."""
-    lo, hi = [0.0] * d, [2 * r * n] * d
-    return Simulation(warpsph.parse_scene({
-        "simulation": {"dimension": d, "particle_radius": r, "gravity": [0.0] * d, "end_time": 1.0},
-        "domain": {"min": [-0.1] * d, "max": [x + 0.1 for x in hi]},
-        "fluid": {"viscosity": 1.0, "viscosity_operator": operator},
-        "fluid_blocks": [{"min": lo, "max": hi}],
-    }))
+@pytest.fixture
+def free_block(periodic_box, device):
+    """free_block(d, n, operator, r=0.01) -> a Simulation: a fluid block of n^d particles without walls or
+    gravity (nu = 1), for one force evaluation."""
+
+    def build(d: int, n: int, operator: str, r: float = 0.01):
+        hi = [2 * r * n] * d
+        scene = periodic_box(r=r, size=2 * r * n, dimension=d, domain={"min": [-0.1] * d, "max": [x + 0.1 for x in hi]},
+                             fluid={"viscosity": 1.0, "viscosity_operator": operator})
+        return Simulation(scene, device=device)
+
+    return build
 
 
 def viscous_acceleration(sim, position, velocity):
@@ -44,7 +47,7 @@ FIELDS = {  # divergence-free quadratic fields v(x) and their laplacian (in unit
 @pytest.mark.parametrize("d", [2, 3])
 @pytest.mark.parametrize("field", list(FIELDS))
 @pytest.mark.parametrize("jitter", [0.0, 0.3])
-def test_consistent_operator_on_quadratic_fields(d, field, jitter):
+def test_consistent_operator_on_quadratic_fields(free_block, d, field, jitter):
     """Interior particles (farther than h = 4r from the block faces) of a 2r lattice, exact or jittered by
     up to `jitter` r per axis; error |a_i - nu laplacian(v)| / |laplacian| per particle, RMS over them.
     On the lattice the consistent operator is exact (float32: < 1e-3) and the standard one is not

@@ -18,30 +18,28 @@ wp.config.quiet = True
 AXES = ("x", "y", "z")
 
 
-def make_scene(*, dim=2, n=30, r=0.01, periodic=True, vorticity="none", options=None, viscosity=0.0, xsph=0.0,
-               dt_max=0.005, cfl=0.4, walls=(), solver="dfsph", reorder_interval=10):
-    """A box of n^dim particles filling [0, 2 r n]^dim, no gravity, optionally periodic on every axis."""
-    size = n * 2.0 * r
-    lo, hi = [0.0] * dim, [size] * dim
-    data = {
-        "simulation": {"dimension": dim, "particle_radius": r, "gravity": [0.0] * dim, "end_time": 1.0,
-                       "dt_max": dt_max, "cfl": cfl, "reorder_interval": reorder_interval},
-        "domain": {"min": lo, "max": hi, "periodic": list(AXES[:dim]) if periodic else []},
-        "solver": dict(solver) if isinstance(solver, dict) else {"name": solver},
-        "fluid": {"vorticity": vorticity, "viscosity": viscosity, "xsph": xsph},
-        "fluid_blocks": [{"min": lo, "max": hi}],
-        "walls": list(walls),
-    }
-    if not periodic and walls:
-        pad = 2.0 * 2.0 * r
-        data["domain"] = {"min": [-pad] * dim, "max": [size + pad] * dim}
-    if options is not None:
-        data["fluid"][vorticity] = dict(options)
-    return warpsph.parse_scene(data)
+@pytest.fixture
+def make_sim(periodic_box, device):
+    """make_sim(dim=2, n=30, r=0.01, periodic=True, ...) -> a Simulation: a box of n^dim particles filling
+    [0, 2 r n]^dim, no gravity, optionally periodic on every axis."""
 
+    def build(*, dim=2, n=30, r=0.01, periodic=True, vorticity="none", options=None, viscosity=0.0, xsph=0.0,
+              dt_max=0.005, cfl=0.4, walls=(), solver="dfsph", reorder_interval=10):
+        size = n * 2.0 * r
+        lo, hi = [0.0] * dim, [size] * dim
+        domain = {"min": lo, "max": hi, "periodic": list(AXES[:dim]) if periodic else []}
+        if not periodic and walls:
+            pad = 2.0 * 2.0 * r
+            domain = {"min": [-pad] * dim, "max": [size + pad] * dim}
+        fluid = {"vorticity": vorticity, "viscosity": viscosity, "xsph": xsph}
+        if options is not None:
+            fluid[vorticity] = dict(options)
+        scene = periodic_box(r=r, size=size, dimension=dim, end_time=1.0, domain=domain, walls=walls, fluid=fluid,
+                             solver=dict(solver) if isinstance(solver, dict) else {"name": solver},
+                             simulation={"dt_max": dt_max, "cfl": cfl, "reorder_interval": reorder_interval})
+        return warpsph.Simulation(scene, device=device)
 
-def make_sim(**kwargs):
-    return warpsph.Simulation(make_scene(**kwargs))
+    return build
 
 
 def interior(x, lo, hi, margin):
@@ -80,7 +78,7 @@ def kinetic_energy(f):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_curl_of_rigid_rotation_is_twice_omega(dim):
+def test_curl_of_rigid_rotation_is_twice_omega(make_sim, dim):
     """<curl v>_i = sum_j V_j (v_i - v_j) x gradW_ij = 2 Omega for v = Omega x (x - c) (lattice: ~2.025 Omega),
     checked in the interior (>= 2h from the free surface, full neighbourhoods of full density) to 3 %."""
     n = 30 if dim == 2 else 14
@@ -100,7 +98,7 @@ def test_curl_of_rigid_rotation_is_twice_omega(dim):
     assert np.all(curl[inner] @ omega > 0.0)  # +2 Omega, not -2 Omega
 
 
-def test_confinement_omega_is_curl_and_rigid_rotation_interior_is_force_free():
+def test_confinement_omega_is_curl_and_rigid_rotation_interior_is_force_free(make_sim):
     """Confinement: omega_i = <curl v>_i (same values as the exported curl); eta = <grad |omega|> ~ 0 where
     |omega| is uniform, so N = 0 (RELATIVE_THRESHOLD floor) and a = epsilon N x omega = 0 in the interior
     (< 1e-6 epsilon |omega|); at the free surface |omega| drops outward, N points inward and
@@ -125,7 +123,7 @@ def test_confinement_omega_is_curl_and_rigid_rotation_interior_is_force_free():
     assert np.mean(np.sum(a[edge] * v[edge], axis=1)) > 0.0
 
 
-def test_confinement_uniform_translation_stays_uniform():
+def test_confinement_uniform_translation_stays_uniform(make_sim):
     """Uniform v in a periodic box: <curl v> = 0, so a = epsilon N x omega = 0 and v stays uniform to round-off:
     after 20 steps max |v - u| / |u| < 1e-4 (float32; the classical run's own round-off, from the pressure solve
     on a lattice whose positions are rounded as they move, is printed beside it)."""
@@ -142,7 +140,7 @@ def test_confinement_uniform_translation_stays_uniform():
     assert devs["confinement"] < 1e-4
 
 
-def run_taylor_green(vorticity, options=None, *, end=0.2, speed=0.1, viscosity=1e-4, xsph=0.02):
+def run_taylor_green(make_sim, vorticity, options=None, *, end=0.2, speed=0.1, viscosity=1e-4, xsph=0.02):
     """E(end)/E(0) of a periodic Taylor-Green run (WCSPH: the DFSPH compression-only solve stalls at its
     iteration cap on this flow after ~0.13 s, which makes the energy jump)."""
     sim = make_sim(vorticity=vorticity, options=options, viscosity=viscosity, xsph=xsph,
@@ -155,12 +153,12 @@ def run_taylor_green(vorticity, options=None, *, end=0.2, speed=0.1, viscosity=1
     return kinetic_energy(sim.fluid_numpy()) / e0, sim
 
 
-def test_confinement_amplifies_taylor_green_vortices():
+def test_confinement_amplifies_taylor_green_vortices(make_sim):
     """Taylor-Green vortices (U = 0.1 m/s, L = 0.6 m, nu = 1e-4 m^2/s, XSPH 0.02; WCSPH, c = 1.5 m/s, negative
     pressures kept) decay; a += epsilon N x omega (epsilon = 0.1, the table default) pushes along the flow around
     each |omega| maximum, so E(0.2 s)/E(0) is larger with confinement."""
-    ratio_none, _ = run_taylor_green("none")
-    ratio_conf, _ = run_taylor_green("confinement", {"epsilon": 0.1})
+    ratio_none, _ = run_taylor_green(make_sim, "none")
+    ratio_conf, _ = run_taylor_green(make_sim, "confinement", {"epsilon": 0.1})
     print(f"Taylor-Green E(0.2 s)/E(0): classical {ratio_none:.4f}, confinement (eps 0.1) {ratio_conf:.4f}, "
           f"gain {ratio_conf / ratio_none:.3f}")
     assert ratio_none < 1.0
@@ -171,7 +169,7 @@ def test_confinement_amplifies_taylor_green_vortices():
 # micropolar
 
 
-def test_micropolar_rigid_rotation_relaxes_to_omega():
+def test_micropolar_rigid_rotation_relaxes_to_omega(make_sim):
     """Theta d omega/dt = nu_t (<curl v> - 2 omega): with v = Omega x (x - c) and omega(0) = 0, omega -> <curl v>/2
     ~ Omega with relaxation time tau = 1/(2 nu_t / Theta) (here 0.025 s, 5 steps of dt_max); after 6 tau the
     interior omega is within 2 % of <curl v>/2 (e^-6 = 0.25 %; <curl v> itself drifts by a few % as the free block
@@ -206,7 +204,7 @@ def test_micropolar_rigid_rotation_relaxes_to_omega():
     assert a_inner < 0.02
 
 
-def test_micropolar_without_coupling_equals_classical_run():
+def test_micropolar_without_coupling_equals_classical_run(make_sim):
     """nu_t = 0: a += 0 <curl omega> and omega decouples, so positions and velocities after 30 steps equal the
     classical run (vorticity = none) to round-off (1e-6 relative). omega then only feels its XSPH smoothing
     omega_i += c sum_j Vbar_ij (omega_j - omega_i) W_ij (c = 0.05), antisymmetric in i <-> j: sum omega is kept
@@ -234,7 +232,7 @@ def test_micropolar_without_coupling_equals_classical_run():
     assert dx <= 1e-6 and dv <= 1e-6
 
 
-def momentum_run(dim, steps, nu_t, inv_theta, seed=0):
+def momentum_run(make_sim, dim, steps, nu_t, inv_theta, seed=0):
     """Periodic box, no gravity, no viscosity/XSPH (their V_j weights are not pairwise symmetric), Taylor-Green
     velocity plus random omega; returns the per-step linear and angular momenta."""
     n = 30 if dim == 2 else 10
@@ -280,7 +278,7 @@ def momentum_run(dim, steps, nu_t, inv_theta, seed=0):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_micropolar_conserves_linear_momentum(dim):
+def test_micropolar_conserves_linear_momentum(make_sim, dim):
     """a_i += nu_t sum_j Vbar_ij gradW_ij x (omega_i + omega_j) is antisymmetric in i <-> j (gradW_ji = -gradW_ij),
     DFSPH pressure is too: in a periodic box without gravity sum m v stays at its initial value to float32
     round-off (1e-5 of sum m |v|) over 50 steps. The total angular momentum L = sum m (x - c) x v + sum m Theta
@@ -290,12 +288,12 @@ def test_micropolar_conserves_linear_momentum(dim):
     in the interior but not by the pairs across the boundary, so L oscillates by about 1 %. The exact balance is
     checked in test_micropolar_coupling_torques_balance."""
     steps = 50 if dim == 2 else 30
-    rows, sim = momentum_run(dim, steps, nu_t=0.05, inv_theta=10.0)
+    rows, sim = momentum_run(make_sim, dim, steps, nu_t=0.05, inv_theta=10.0)
     p0 = rows[0][0]
     drift_p = max(np.linalg.norm(r[0] - p0) / r[2] for r in rows)
     l0, sl = rows[0][1], rows[0][3]
     drift_l = max(np.linalg.norm(r[1] - l0) for r in rows) / sl
-    base, _ = momentum_run(dim, steps, nu_t=0.0, inv_theta=10.0)
+    base, _ = momentum_run(make_sim, dim, steps, nu_t=0.0, inv_theta=10.0)
     drift_l0 = max(np.linalg.norm(r[1] - base[0][1]) for r in base) / base[0][3]
     print(f"{dim}D micropolar, {steps} steps (t = {sim.time:.3f} s): linear momentum drift {drift_p:.2e} of sum m|v|; "
           f"angular momentum drift {drift_l:.2e} of sum m(|x-c||v| + Theta|omega|) (classical nu_t = 0: {drift_l0:.2e})")
@@ -304,7 +302,7 @@ def test_micropolar_conserves_linear_momentum(dim):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_micropolar_coupling_torques_balance(dim):
+def test_micropolar_coupling_torques_balance(make_sim, dim):
     """Angular momentum of the coupling alone: the force's orbital torque T_orb = sum m (x - c) x nu_t <curl omega>
     and the spin torque T_spin = sum m Theta d omega/dt = sum m nu_t (<curl v> - 2 omega) cancel, up to the
     lattice error of sum_j V_j |x_ij|^2 gradW_ij / |x_ij| ~ -2 (about 1-2 %), for v and omega confined to the
@@ -347,7 +345,7 @@ def test_micropolar_coupling_torques_balance(dim):
     assert np.linalg.norm(force) < 1e-5 * scale
 
 
-def test_micropolar_implicit_spin_update_is_stable_for_large_dt():
+def test_micropolar_implicit_spin_update_is_stable_for_large_dt(make_sim):
     """omega <- (omega + c S + dt beta <curl v>) / (1 + 2 dt beta), beta = nu_t / Theta: with dt beta = 10 an explicit
     update would multiply omega by (1 - 2 dt beta) = -19 per step; the implicit one stays finite and bounded by
     max(|omega(0)|, max |<curl v>| / 2) (a convex combination). Laminar nu > nu_t / 2 damps the coupling's
@@ -385,7 +383,7 @@ def test_micropolar_implicit_spin_update_is_stable_for_large_dt():
     np.testing.assert_allclose(frozen.fluid_numpy()["angular_velocity"], wf, atol=1e-6)
 
 
-def test_micropolar_moving_lid_drives_negative_spin():
+def test_micropolar_moving_lid_drives_negative_spin(make_sim):
     """<curl v> includes walls at their velocity: a lid sliding at +U over fluid at rest shears du/dy > 0 near it,
     so <curl v>_z < 0 there and omega, driven by nu_t/Theta <curl v>, turns negative next to the lid."""
     r, n = 0.01, 20
