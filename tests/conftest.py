@@ -24,11 +24,6 @@ def device() -> str:
     return os.environ.get("WARPSPH_TEST_DEVICE", "cpu")
 
 
-@pytest.fixture(scope="session")
-def repo_root() -> Path:
-    return ROOT
-
-
 @pytest.fixture
 def out_dir(tmp_path) -> Path:
     """An empty output folder for a test's files (removed with pytest's tmp_path)."""

@@ -110,12 +110,12 @@ def test_set_fluid_numpy_refuses_bad_input(device, scene, bad):
     np.testing.assert_array_equal(after["velocity"], before["velocity"])
 
 
-def test_run_writes_usd_with_primvars(device, scene, tmp_path):
+def test_run_writes_usd_with_primvars(device, scene, out_dir):
     """run(output=x.usdc) to t = 0.2 s at 20 fps: 5 frames in id order holding density, pressure, vorticity,
     vorticityMagnitude = |vorticity|; the last frame equals fluid_numpy() (float32 storage); the
     diagnostics CSV lies beside it; frame_diagnostics has one entry per frame."""
     sim = Simulation(scene(), device=device)
-    out = tmp_path / "x.usdc"
+    out = out_dir / "x.usdc"
     summary = sim.run(output=out)
     assert summary.frames == 5 and summary.simulated_time == pytest.approx(0.2)
     fr = read_frames(out)
@@ -131,7 +131,7 @@ def test_run_writes_usd_with_primvars(device, scene, tmp_path):
     f = sim.fluid_numpy()
     np.testing.assert_allclose(fr["positions"][-1], f["position"], rtol=0, atol=1e-6)
     np.testing.assert_allclose(fr["primvars"]["density"][-1], f["density"], rtol=1e-6)
-    assert (tmp_path / "x.diagnostics.csv").exists()
+    assert (out_dir / "x.diagnostics.csv").exists()
     assert [d["frame"] for d in sim.frame_diagnostics] == [0, 1, 2, 3, 4]
 
 
@@ -165,11 +165,11 @@ def test_ctrl_c_while_a_frame_is_written_keeps_usd_and_csv_in_step(device, scene
     assert read_frames(out)["frames"] == 3 and [int(float(r["frame"])) for r in rows] == [0, 1, 2]
 
 
-def test_blow_up_raises_and_keeps_frames(device, scene, tmp_path):
+def test_blow_up_raises_and_keeps_frames(device, scene, out_dir):
     """A velocity of 1e6 m/s injected after 0.1 s (from the progress callback) makes the run stop with a
     SimulationError naming the step and the time; the frames written before (t = 0, 0.05, 0.1) are readable."""
     sim = Simulation(scene(end_time=0.5), device=device)
-    out = tmp_path / "blow.usda"
+    out = out_dir / "blow.usda"
     state = {}
 
     def kick(s):
@@ -191,7 +191,7 @@ def test_blow_up_raises_and_keeps_frames(device, scene, tmp_path):
     assert np.all(np.abs(fr["positions"][0][:, 0]) < 0.6)
 
 
-def test_wcsph_blow_up_with_huge_time_step(device, scene, tmp_path):
+def test_wcsph_blow_up_with_huge_time_step(device, scene, out_dir):
     """WCSPH with a 1 m/s speed of sound and dt_max = 0.05 s (cfl = 1) is far too stiff-unstable for
     a 2r = 4 cm lattice falling in gravity: the run stops with a SimulationError (non-finite or runaway
     density error), not a crash or a silent NaN; frames before the stop stay readable."""
@@ -199,7 +199,7 @@ def test_wcsph_blow_up_with_huge_time_step(device, scene, tmp_path):
     data["simulation"].update(dt_max=0.05, cfl=1.0)
     data["solver"] = {"name": "wcsph", "speed_of_sound": 1.0, "clamp_negative_pressure": False}
     sim = Simulation(parse_scene(data, "stiff.toml"), device=device)
-    out = tmp_path / "stiff.usdc"
+    out = out_dir / "stiff.usdc"
     with pytest.raises(SimulationError) as info:
         sim.run(output=out)
     assert info.value.step is not None and math.isfinite(info.value.time)

@@ -20,10 +20,10 @@ def spill_scene(tank_2d):
     return build
 
 
-def test_particles_that_leave_the_domain_are_removed_and_counted(spill_scene, tmp_path):
+def test_particles_that_leave_the_domain_are_removed_and_counted(spill_scene, out_dir):
     sim = warpsph.Simulation(spill_scene())
     n0, mass = sim.model.fluid_count, sim.model.particle_mass
-    summary = sim.run(output=tmp_path / "spill.usdc")
+    summary = sim.run(output=out_dir / "spill.usdc")
     assert not summary.interrupted and sim.time == pytest.approx(1.2)
     assert 0 < summary.removed < n0 and summary.removed == sim.removed_count
     assert sim.model.fluid_count == n0 - summary.removed  # arrays compacted: removed ones cost nothing
@@ -31,13 +31,13 @@ def test_particles_that_leave_the_domain_are_removed_and_counted(spill_scene, tm
     assert len(x) == sim.model.fluid_count and x[:, 1].min() > sim._removal_lo[1]
     ids = sim.fluid_numpy(refresh=False)["id"]
     assert len(np.unique(ids)) == len(ids) and ids.max() < n0
-    diag = read_diagnostics(tmp_path / "spill.diagnostics.csv")
+    diag = read_diagnostics(out_dir / "spill.diagnostics.csv")
     assert diag["fluid_particles"][0] == n0 and diag["removed_particles"][0] == 0
     assert diag["removed_particles"][-1] == summary.removed
     np.testing.assert_array_equal(diag["fluid_particles"] + diag["removed_particles"], n0)
     np.testing.assert_allclose(diag["removed_mass"], diag["removed_particles"] * mass)
     assert np.all(np.diff(diag["removed_particles"]) >= 0)
-    frames = read_frames(tmp_path / "spill.usdc")
+    frames = read_frames(out_dir / "spill.usdc")
     assert [len(p) for p in frames["positions"]] == list(diag["fluid_particles"].astype(int))
 
 

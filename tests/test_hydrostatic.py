@@ -21,10 +21,16 @@ RHO0 = 1000.0
 WIDTH = 1.0  # tank inner box x in [0, 1], floor y = 0, open top
 
 
-def tank(r, *, solver="dfsph", end_time=2.0, extra=()):
-    scene = load_scene(SCENE, overrides=[f"simulation.particle_radius={r}", f"simulation.end_time={end_time}",
-                                         f"solver.name={solver}", *extra])
-    return Simulation(scene, device="cpu")
+@pytest.fixture(scope="module")
+def tank(device):
+    """tank(r, solver="dfsph", end_time=2.0, extra=()) -> a Simulation of scenes/hydrostatic_2d.toml at r."""
+
+    def build(r, *, solver="dfsph", end_time=2.0, extra=()):
+        scene = load_scene(SCENE, overrides=[f"simulation.particle_radius={r}", f"simulation.end_time={end_time}",
+                                             f"solver.name={solver}", *extra])
+        return Simulation(scene, device=device)
+
+    return build
 
 
 def fluid_height(sim):
@@ -56,7 +62,7 @@ def pressure_fit(x, p, sel):
 
 
 @pytest.fixture(scope="module")
-def settled_dfsph():
+def settled_dfsph(tank):
     """DFSPH tank, r = 0.0125 m (800 particles, H/h = 10, 18 layers in the fit), 1.5 s of settling, then the
     pressure fit of every step up to 2.0 s."""
     r = 0.0125
@@ -99,7 +105,7 @@ def test_hydrostatic_pressure(settled_dfsph):
     assert s == pytest.approx(-RHO0 * G, rel=0.05), f"slope {s:.0f} Pa/m vs -rho g {-RHO0 * G:.0f} Pa/m"
 
 
-def test_wcsph_tank_stays_finite_and_inside():
+def test_wcsph_tank_stays_finite_and_inside(tank):
     """WCSPH (Tait, c = 10 sqrt(2 g H_domain) ~ 46 m/s) via Simulation.run for 0.5 s at r = 0.02 m: finite,
     inside the tank, and the bulk compression ~ g H / c^2 ~ 0.2 %, below 1 %."""
     r = 0.02
@@ -117,7 +123,7 @@ def test_wcsph_tank_stays_finite_and_inside():
 # --- a step shortened by dt_limit (what Simulation.run does at every frame boundary) ----------------------
 
 
-def _settled_small_tank():
+def _settled_small_tank(tank):
     sim = tank(0.02, end_time=2.0)  # dt = dt_max = 5 ms throughout (CFL and viscous limits are looser)
     while sim.time < 1.0:
         sim.step()
@@ -128,11 +134,11 @@ def _vmax(sim):
     return float(np.linalg.norm(sim.state.velocity.numpy(), axis=1).max())
 
 
-def test_dfsph_short_step_keeps_tank_at_rest():
+def test_dfsph_short_step_keeps_tank_at_rest(tank):
     """A resting tank must stay at rest however the time steps are split: after one step shortened to
     0.05 dt (dt_limit) and four full steps, max |v| stays below its settled value + g dt_max (the most one
     step's gravity can add)."""
-    sim = _settled_small_tank()
+    sim = _settled_small_tank(tank)
     before = 0.0
     for _ in range(3):
         sim.step()
@@ -150,11 +156,11 @@ def test_dfsph_short_step_keeps_tank_at_rest():
                    "within one step, so the pressure of a step the caller shortens with dt_limit scales ~ 1/dt^2 "
                    "(0.05 dt: 20x hydrostatic). Simulation.run no longer makes such steps (frames are reached in equal "
                    "steps), but step(dt_limit=...) from the API still can")
-def test_dfsph_pressure_of_a_short_step():
+def test_dfsph_pressure_of_a_short_step(tank):
     """The pressure a frame reports must not depend on how long the frame's last step was: the bulk fit
     p0 after a step shortened to 0.05 dt is within 10 % (about 4 sigma of the per-step scatter) of the mean
     p0 of the full steps before it."""
-    sim = _settled_small_tank()
+    sim = _settled_small_tank(tank)
     r, H = 0.02, fluid_height(sim)
     p0s = []
     for _ in range(20):
