@@ -4,9 +4,9 @@ with both solvers staying finite and inside the container.
 2D (scenes/dam_break_2d.toml): a column a = 0.25 m wide, H = 2a high against the back wall x = 0.
 Front z: the farthest point where the fluid is at least 2 particles high, plus r (sampling.surge_front);
 T = t sqrt(2 g / a), Z = z / a. The simulated Z(T) is sampled after every step (full adaptive steps,
-Simulation.step()) and compared at the reference points with T <= 3 (warpsph/data/martin_moyce_1952_front.csv,
-with its citation; the rows with T <= 2.6 of both series), at r = 0.005 m (1250 particles, a column of 25 x 50
-particles).
+Simulation.step()) and compared at every reference point with T <= 3 of both series
+(warpsph/data/martin_moyce_1952_front.csv, with its citation), at r = 0.005 m (1250 particles, a column of
+25 x 50 particles).
 """
 import math
 from pathlib import Path
@@ -24,14 +24,13 @@ A = 0.25  # column width [m]
 G = 9.81
 T_MAX = 3.0
 R2D = 0.005
-DATA_T_MAX = 2.6  # the reference rows compared: T <= 2.6 of both series (the shipped file goes on to T = 9.2)
 
 
 def reference(t_max=T_MAX):
     ref = read_reference("martin_moyce_1952_front")
     assert list(ref) == ["series", "T", "Z"]
     t, z = ref["T"], ref["Z"]
-    keep = (t <= t_max) & (t <= DATA_T_MAX)
+    keep = t <= t_max
     return t[keep], z[keep]
 
 
@@ -83,7 +82,7 @@ def test_dam_break_2d_front_matches_martin_moyce_after_the_release_delay(front_2
     dT = 0.153, errors -4.6 .. +3.5 %; without the shift +1.4 .. +15.6 %."""
     t_ref, z_ref = reference(T_MAX)
     shift, rel = fit_time_shift(front_2d["T"], front_2d["Z"], t_ref, z_ref)
-    assert len(rel) >= 8  # the points of both series with T <= 3
+    assert len(rel) == 9  # the points of both series with T <= 3
     assert 0.0 <= shift <= 0.25, shift
     assert np.abs(rel).max() <= 0.05, " ".join(f"T={t:.3f}: {100 * e:+.1f}%" for t, e in zip(t_ref, rel))
 
