@@ -198,3 +198,35 @@ def test_ctrl_c_keeps_finished_frames_and_exits_130(tmp_path):
     assert read_frames(out / "hydrostatic_2d.0.usdc")["frames"] == int(first["frames"])
     assert second["status"] == "interrupted" and second["reason"].startswith("not started") and second["output"] == ""
     assert sorted(p.name for p in out.iterdir()) == ["hydrostatic_2d.0.diagnostics.csv", "hydrostatic_2d.0.usdc", "wedge.csv"]
+
+
+def test_contact_sheet_tiles_the_last_frames_in_variant_order(tmp_path, capsys):
+    """--contact-sheet: one tile (320 x 240) per variant, left to right, each the variant's last frame as
+    `warpsph preview` renders it (many colours); a variant whose file holds no frame is a plain grey tile."""
+    from types import SimpleNamespace
+
+    from warpsph.io.preview import read_png
+    from warpsph.wedge.contact import contact_sheet
+
+    out = tmp_path / "wedge"
+    sheet = tmp_path / "sheet.png"
+    status = cli(["wedge", SCENE, *TINY, "-q", "--vary", "fluid.viscosity=0.01,0.05", "--output-dir", str(out),
+                  "--workers", "2", "--contact-sheet", str(sheet)])
+    assert status == 0
+    image = read_png(sheet)
+    assert image.shape == (240, 2 * 320 + 4, 3)
+    for tile in (image[:, :320], image[:, 324:]):
+        assert len(np.unique(tile.reshape(-1, 3), axis=0)) > 20
+    assert "contact sheet of 2 of 2 variants" in capsys.readouterr().err
+    missing = SimpleNamespace(variants=[SimpleNamespace(index=0, outputs=SimpleNamespace(usd=tmp_path / "none.usdc"))])
+    assert contact_sheet(missing, {}, tmp_path / "grey.png") == 0
+    assert np.all(read_png(tmp_path / "grey.png") == 160)
+
+
+def test_contact_sheet_path_is_checked_before_anything_runs(tmp_path, capsys):
+    out = tmp_path / "wedge"
+    assert cli(["wedge", SCENE, *TINY, "-q", "--vary", "fluid.viscosity=0.01,0.02", "--output-dir", str(out),
+                "--contact-sheet", str(tmp_path / "sheet.jpg")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "--contact-sheet" in err[0]
+    assert not out.exists() or not any(out.iterdir())

@@ -93,6 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "instead of local processes; needs pip install \"warpsph[cluster]\"")
     wedge.add_argument("--device", choices=("cpu", "cuda", "auto"), default="cpu",
                        help="cpu (default; one thread per variant), cuda (one variant per GPU) or auto (cuda where there is a GPU)")
+    wedge.add_argument("--contact-sheet", metavar="SHEET.png",
+                       help="render every variant's last frame (as `warpsph preview`) into one grid PNG, in variant order")
     wedge.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary table")
     return p
 
@@ -459,6 +461,12 @@ def cmd_wedge(args) -> int:
     plan = wedges.plan_wedge(resolve_scene_path(args.scene), args.vary, args.set, end_time=args.end_time,
                              output_dir=args.output_dir, check_memory_on=memory_device)
     workers = (args.workers or wedges.default_workers(plan.variants, device)) if local else None
+    if args.contact_sheet is not None:  # checked before anything runs
+        sheet_path = Path(args.contact_sheet)
+        if sheet_path.suffix.lower() != ".png":
+            raise _output_error(sheet_path, "--contact-sheet: the sheet must end in .png")
+        if sheet_path.is_dir() or not sheet_path.parent.is_dir():
+            raise _output_error(sheet_path, "--contact-sheet: " + ("is a directory" if sheet_path.is_dir() else f"no folder {sheet_path.parent}"))
     client = None if local else wedges.connect(args.scheduler)
     try:
         wedges.reserve_wedge(plan)
@@ -483,6 +491,15 @@ def cmd_wedge(args) -> int:
     statuses = [board.rows.get(v.index, {}).get("status") for v in plan.variants]
     if not args.quiet:
         print(board.summary())
+    if args.contact_sheet is not None and not signum:
+        from .wedge.contact import contact_sheet
+
+        sheet = reserve_file(Path(args.contact_sheet), overwrite=False)
+        try:
+            drawn = contact_sheet(plan, board.rows, sheet.usd, device=device if local else "cpu")
+        finally:
+            sheet.release_unused()
+        print(f"warpsph: contact sheet of {drawn} of {len(plan.variants)} variants: {sheet.usd}", file=sys.stderr)
     print(f"warpsph: {statuses.count('done')} done, {statuses.count('failed')} failed, {statuses.count('interrupted')} interrupted "
           f"of {len(statuses)} variants; wrote {plan.csv}", file=sys.stderr)
     if signum:
