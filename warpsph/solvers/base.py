@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,10 +9,12 @@ import warp as wp
 
 from ..errors import SimulationError
 from ..neighbors import NeighborList
-from ..parallel import launch_particles, particle_ranges, serial_launches
+from ..parallel import launch_particles
 from ..sph import SPHContext, as_dt_array
-from .common import (add_scaled_kernel, begin_step_kernel, advect_kernel, density_kernel, fill_gravity_kernel, refresh_pairs_density_kernel, step_report_kernel,
-                     step_size_kernel, step_stats_kernel)
+from . import common as report_slots
+from .common import (REPORT_OVERFLOW, REPORT_SIZE, SOLVES_SIZE, add_scaled_kernel, begin_step_kernel, advect_kernel, density_kernel, fill_gravity_kernel,
+                     refresh_pairs_density_kernel, step_report_kernel, step_size_kernel, step_stats_kernel)
+from .graph import GRAPH_MODES, StepGraph, array_fingerprint, resolve_graph_mode
 
 
 @dataclass
@@ -27,8 +28,7 @@ class StepInfo:
     position_iterations: int = 0  # DFSPH's position-level density correction (density_correction = "position")
 
 
-REPORT_OVERFLOW = 10  # report slot: 1 when a captured neighbour search overflowed its lists (the step was skipped)
-GRAPH_MODES = ("auto", "on", "off")  # Simulation(graph=...): capture the step into a graph and replay it
+__all__ = ["GRAPH_MODES", "REPORT_OVERFLOW", "SolverBase", "StepInfo", "check_blow_up"]
 
 
 class SolverBase:
@@ -82,26 +82,51 @@ class SolverBase:
         self.dt = config.dt_max * 0.1  # the last step's dt [s] (host copy of dt_array after each step)
         self.dt_array = wp.array([self.dt], dtype=wp.float64, device=dev)
         self.dt_limit_array = wp.array([math.inf], dtype=wp.float64, device=dev)
-        self.solves = wp.zeros(6, dtype=wp.float64, device=dev)  # iterations and error of the density (or velocity) solve, the divergence solve, the position solve
-        self.report = wp.zeros(REPORT_OVERFLOW + 1, dtype=wp.float64, device=dev)
+        self.solves = wp.zeros(SOLVES_SIZE, dtype=wp.float64, device=dev)  # iterations and error of the density (or velocity) solve, the divergence solve, the position solve
+        self.report = wp.zeros(REPORT_SIZE, dtype=wp.float64, device=dev)
         self.search_ok = wp.ones(1, dtype=int, device=dev)
         self.search_needed = wp.ones(1, dtype=int, device=dev)  # 0: this step reuses lists built at its start positions
-        self._reuse_lists = False  # host copy of search_needed == 0, during a step
+        self.reuse_lists = False  # host copy of search_needed == 0, during a step
         self.gate_open = wp.ones(1, dtype=int, device=dev)
-        if graph not in GRAPH_MODES:
-            raise ValueError(f"graph must be one of {', '.join(GRAPH_MODES)}, not {graph!r}")
-        if graph == "auto":
-            if wp.get_device(dev).is_cuda:
-                graph = "on" if wp.is_conditional_graph_supported() else "off"  # CUDA 12.4+ for the solve loops
-            else:  # a CPU graph replays on one thread: only where the launches run as one range anyway (parallel.py)
-                graph = "on" if len(particle_ranges(n, dev)) == 1 else "off"
-        self.graph_mode = graph
-        self._graph = None
-        self._graph_key = None
-        self._capturing = False
-        self.graph_captures = 0  # how many times the step was captured (a new capture when arrays move)
-        self.graph_overflows = 0  # captured steps skipped and redone eagerly because a neighbour list overflowed
-        self.graph_replays = 0  # steps done by replaying the graph (an overflowed replay, redone eagerly, not counted)
+        self.step_graph = StepGraph(self, resolve_graph_mode(graph, dev, n))  # capture/replay (solvers/graph.py)
+
+    # --- the step graph's state, read by callers and tests ---------------------------------------
+    @property
+    def graph_mode(self) -> str:
+        """"on" when steps are captured and replayed, else "off" (after `resolve_graph_mode`)."""
+        return self.step_graph.mode
+
+    @property
+    def graph_captures(self) -> int:
+        """How many times the step was captured (a new capture when arrays move)."""
+        return self.step_graph.captures
+
+    @graph_captures.setter
+    def graph_captures(self, value: int) -> None:  # (carried over when the solver is rebuilt: Simulation.remove_outside)
+        self.step_graph.captures = int(value)
+
+    @property
+    def graph_overflows(self) -> int:
+        """Captured steps skipped and redone eagerly because a neighbour list overflowed."""
+        return self.step_graph.overflows
+
+    @graph_overflows.setter
+    def graph_overflows(self, value: int) -> None:  # (carried over when the solver is rebuilt: Simulation.remove_outside)
+        self.step_graph.overflows = int(value)
+
+    @property
+    def graph_replays(self) -> int:
+        """Steps done by replaying the graph (an overflowed replay, redone eagerly, not counted)."""
+        return self.step_graph.replays
+
+    @graph_replays.setter
+    def graph_replays(self, value: int) -> None:  # (carried over when the solver is rebuilt: Simulation.remove_outside)
+        self.step_graph.replays = int(value)
+
+    @property
+    def _capturing(self) -> bool:
+        """True while the step is being captured: no host read, no allocation."""
+        return self.step_graph.capturing
 
     # --- shared passes -------------------------------------------------------------------------
     def update_neighbors(self, state) -> None:
@@ -139,7 +164,7 @@ class SolverBase:
 
         if self._capturing:
             wp.capture_if(self.search_needed, compact)
-        elif not self._reuse_lists:
+        elif not self.reuse_lists:
             compact()
 
     def refresh_pairs(self, state, gate: wp.array | None = None) -> None:
@@ -223,99 +248,59 @@ class SolverBase:
         """Advance `state` by one adaptive step no longer than dt_limit [s]. reuse_neighbors: the lists were
         built (`update_neighbors`) at exactly these positions and order, so the step's search is skipped."""
         self.dt_limit_array.fill_(float(dt_limit))
-        self._reuse_lists = bool(reuse_neighbors)
+        self.reuse_lists = bool(reuse_neighbors)
         self.search_needed.fill_(0 if reuse_neighbors else 1)
         try:
-            return self._step(state)
+            return self._read_report(self.step_graph.step(state))
         finally:
-            self._reuse_lists = False
+            self.reuse_lists = False
 
-    def _step(self, state) -> StepInfo:
-        if self.graph_mode != "on":
-            self._eager_step(state)
-            return self._read_report()
-        key = self._fingerprint(state)
-        if self._graph is None or key != self._graph_key:
-            if self._graph_key != ("warm",) + key:  # first step, or arrays just moved: one eager step
-                self._eager_step(state)
-                self._graph, self._graph_key = None, ("warm",) + self._fingerprint(state)
-                return self._read_report()
-            if not self._capture(state):  # this Warp / driver cannot capture it: eager from now on
-                self._eager_step(state)
-                return self._read_report()
-        with self.timers.phase("step graph"):
-            if not self._reuse_lists:  # (a reusing step queries no grid)
-                self._build_grids(state)
-            wp.capture_launch(self._graph)
-            report = self.report.numpy()
-        if report[REPORT_OVERFLOW] != 0.0:  # a neighbour list outgrew its arrays: nothing was stepped
-            self.graph_overflows += 1
-            self._reuse_lists = False  # (a skipped search cannot overflow; search anyway)
-            self._eager_step(state)  # grows the lists (new addresses: captured again two steps on)
-            return self._read_report()
-        self.graph_replays += 1
-        return self._read_report(report)
+    # --- what the step graph calls (solvers/graph.py) ------------------------------------------
+    def eager_step(self, state) -> None:
+        """One step without a graph: the neighbour search (unless reused), then `advance`."""
+        if not self.reuse_lists:
+            with self.timers.phase("neighbors"):
+                self.search_neighbors(state)
+        self.advance(state)
 
-    def _build_grids(self, state) -> None:
+    def build_grids(self, state) -> None:
         """The hash grids a captured step's search reads, built just before its replay (asynchronous on
         CUDA: no host wait; see `NeighborList.search_on_device` for why not inside the graph)."""
         self.fluid_neighbors.build_grid(state.position)
         if self.model.moving:
             self.boundary_neighbors.build_grid(self.model.boundary_position)
 
-    def _eager_step(self, state) -> None:
-        if not self._reuse_lists:
-            with self.timers.phase("neighbors"):
-                self.search_neighbors(state)
-        self.advance(state)
-
-    def _fingerprint(self, state) -> tuple:
+    def fingerprint(self, state) -> tuple:
         """What a captured step depends on besides array contents: the arrays' addresses and launch constants."""
-        def key(v):
-            return v.ptr if isinstance(v, wp.array) else v
-        parts = [key(a) for a in state.fields.values()]
-        parts += [key(a) for a in self.fluid_neighbors.arrays() + self.boundary_neighbors.arrays()]
         m = self.model
-        parts += [key(a) for a in (m.boundary_position, m.boundary_velocity, m.boundary_psi, self.ctx is None)]
-        return tuple(parts)
+        return array_fingerprint([*state.fields.values(), *self.fluid_neighbors.arrays(), *self.boundary_neighbors.arrays(),
+                                  m.boundary_position, m.boundary_velocity, m.boundary_psi, self.ctx is None])
 
-    def _capture(self, state) -> bool:
-        """Capture the whole step (after an eager step that compiled the kernels and sized every buffer):
-        the neighbour search at the current list sizes, then, unless a list overflowed (`ok`), `advance`."""
+    _fingerprint = fingerprint  # (the solvers' launch caches key on it)
+
+    def capture_body(self, state) -> None:
+        """The launches a graph records: the neighbour search at the current list sizes, then, unless a list
+        overflowed (`search_ok`), `advance`."""
         m = self.model
-
-        def step_body():
-            wp.launch(begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
-            self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report,
-                                                  slot=REPORT_OVERFLOW, query_needed=self.search_needed)
-            self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
-                                                     slot=REPORT_OVERFLOW, query_needed=self.search_needed)
-            wp.capture_if(self.search_ok, lambda: self.advance(state))
-
-        self._capturing = True
-        try:
-            with self.timers.paused(), serial_launches(), wp.ScopedCapture(device=m.device, force_module_load=False) as capture:
-                step_body()
-        except Exception as e:  # e.g. nested conditional nodes on an older driver; a capture runs nothing, so nothing changed
-            warnings.warn(f"graph capture of the step failed on {m.device} ({type(e).__name__}: {e}); stepping without a graph",
-                          RuntimeWarning, stacklevel=3)
-            self.graph_mode = "off"
-            self._graph = self._graph_key = None
-            return False
-        finally:
-            self._capturing = False
-        self._graph, self._graph_key = capture.graph, self._fingerprint(state)
-        self.graph_captures += 1
-        return True
+        wp.launch(begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
+        self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report,
+                                              slot=REPORT_OVERFLOW, query_needed=self.search_needed)
+        self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
+                                                 slot=REPORT_OVERFLOW, query_needed=self.search_needed)
+        wp.capture_if(self.search_ok, lambda: self.advance(state))
 
     def _read_report(self, report=None) -> StepInfo:
-        """StepInfo from `report` (read back now unless given); in graph mode also the blow-up checks."""
+        """StepInfo from `report` (read back now unless given; slots `common.REPORT_*`); in graph mode also
+        the blow-up checks."""
         r = self.report.numpy() if report is None else report
-        self.dt = float(r[0])
+        k = report_slots
+        self.dt = float(r[k.REPORT_DT])
         if self.graph_mode == "on":  # eager steps checked before their forces (forces_phase)
-            self.check(int(r[2]), int(r[3]))
-        return StepInfo(dt=self.dt, pressure_iterations=int(r[4]), density_error=float(r[9] if r[8] > 0 else r[5]),
-                        divergence_iterations=int(r[6]), position_iterations=int(r[8]))
+            self.check(int(r[k.REPORT_NONFINITE]), int(r[k.REPORT_OUTSIDE]))
+        position = r[k.REPORT_POSITION_ITERATIONS]
+        error = r[k.REPORT_POSITION_ERROR] if position > 0 else r[k.REPORT_DENSITY_ERROR]
+        return StepInfo(dt=self.dt, pressure_iterations=int(r[k.REPORT_DENSITY_ITERATIONS]), density_error=float(error),
+                        divergence_iterations=int(r[k.REPORT_DIVERGENCE_ITERATIONS]), position_iterations=int(position))
 
     def solve_history(self) -> dict:
         """What the next step takes from earlier ones besides the state (the solves' last dt), for checkpoints."""
@@ -325,7 +310,7 @@ class SolverBase:
         """Set the last step's dt [s] and `solve_history` (a resumed checkpoint)."""
         self.dt = float(dt)
         self.dt_array.assign(np.array([self.dt], dtype=np.float64))
-        self._graph = self._graph_key = None  # the captured step took the old history's branches
+        self.step_graph.invalidate()  # the captured step took the old history's branches
 
     def write_report(self) -> None:
         """report <- dt, the step's stats and the solves' iterations and errors (the last launch of `advance`)."""

@@ -125,23 +125,49 @@ def step_size_kernel(stats: wp.array(dtype=float), dt_limit: wp.array(dtype=wp.f
     dt[0] = step
 
 
+# The step report: what the host reads after a step, in one float64 array (`step_report_kernel`), by slot.
+# `solves` (written by the solvers) holds the iterations and error of each solve, SOLVES_* slots: the
+# density (or velocity) solve, the divergence solve, the position solve; the report copies it whole.
+SOLVE_DENSITY_ITERATIONS, SOLVE_DENSITY_ERROR = 0, 1
+SOLVE_DIVERGENCE_ITERATIONS, SOLVE_DIVERGENCE_ERROR = 2, 3
+SOLVE_POSITION_ITERATIONS, SOLVE_POSITION_ERROR = 4, 5
+SOLVES_SIZE = 6
+REPORT_DT = 0  # this step's dt [s]
+REPORT_MAX_SPEED = 1  # max |v| [m/s] (the stats `forces_phase` measured: after DFSPH's divergence solve)
+REPORT_NONFINITE = 2  # particles with a non-finite position or velocity
+REPORT_OUTSIDE = 3  # particles far outside the domain
+REPORT_SOLVES = 4  # first of the SOLVES_SIZE copied `solves` slots: REPORT_SOLVES + SOLVE_*
+REPORT_DENSITY_ITERATIONS = REPORT_SOLVES + SOLVE_DENSITY_ITERATIONS
+REPORT_DENSITY_ERROR = REPORT_SOLVES + SOLVE_DENSITY_ERROR
+REPORT_DIVERGENCE_ITERATIONS = REPORT_SOLVES + SOLVE_DIVERGENCE_ITERATIONS
+REPORT_DIVERGENCE_ERROR = REPORT_SOLVES + SOLVE_DIVERGENCE_ERROR
+REPORT_POSITION_ITERATIONS = REPORT_SOLVES + SOLVE_POSITION_ITERATIONS
+REPORT_POSITION_ERROR = REPORT_SOLVES + SOLVE_POSITION_ERROR
+REPORT_OVERFLOW = REPORT_SOLVES + SOLVES_SIZE  # 1 when a captured neighbour search overflowed its lists (the step was skipped)
+REPORT_SIZE = REPORT_OVERFLOW + 1
+
+_REPORT_DT = wp.constant(REPORT_DT)
+_REPORT_OVERFLOW = wp.constant(REPORT_OVERFLOW)
+_REPORT_MAX_SPEED = wp.constant(REPORT_MAX_SPEED)
+_REPORT_SOLVES = wp.constant(REPORT_SOLVES)
+_SOLVES_SIZE = wp.constant(SOLVES_SIZE)
+
+
 @wp.kernel
 def begin_step_kernel(ok: wp.array(dtype=int), report: wp.array(dtype=wp.float64)):
-    """A captured step's first launch: ok = 1 and report's overflow slot (its last) = 0 until a neighbour
+    """A captured step's first launch: ok = 1 and report[REPORT_OVERFLOW] = 0 until a neighbour
     search finds its lists too small."""
     ok[0] = 1
-    report[report.shape[0] - 1] = wp.float64(0.0)
+    report[_REPORT_OVERFLOW] = wp.float64(0.0)
 
 
 @wp.kernel
 def step_report_kernel(dt: wp.array(dtype=wp.float64), stats: wp.array(dtype=float), solves: wp.array(dtype=wp.float64),
                        report: wp.array(dtype=wp.float64)):
-    """What the host reads after a step, in one copy: dt [s], max|v| [m/s], non-finite and far-out particle
-    counts (the stats `forces_phase` measured: after DFSPH's divergence solve), then the solver's
-    iterations and errors (`solves`: density solve, divergence solve, position solve; the last slot is
-    the overflow flag)."""
-    report[0] = dt[0]
+    """report <- dt (REPORT_DT), the stats max|v|, non-finite and far-out counts (REPORT_MAX_SPEED..
+    REPORT_OUTSIDE, as `step_stats_kernel` orders them), then `solves` (REPORT_SOLVES + SOLVE_*)."""
+    report[_REPORT_DT] = dt[0]
     for k in range(3):
-        report[1 + k] = wp.float64(stats[k])
-    for k in range(6):
-        report[4 + k] = solves[k]
+        report[_REPORT_MAX_SPEED + k] = wp.float64(stats[k])
+    for k in range(_SOLVES_SIZE):
+        report[_REPORT_SOLVES + k] = solves[k]
