@@ -138,11 +138,12 @@ class ParticleShifting:
         self._shift = self._velocity = self.plan = None
         self._walls = WallVelocities()
 
-    def apply(self, solver, state, dt: float | None = None, max_speed: float | None = None) -> None:
-        """Shift for this step: dt [s] and the largest fluid speed max_speed [m/s] are the solver's device
+    def apply(self, view, state, dt: float | None = None, max_speed: float | None = None) -> None:
+        """Shift for this step: dt [s] and the largest fluid speed max_speed [m/s] are the view's device
         values (`dt_array`, `stats[0]`) unless given. The pass count is decided on the device and the
-        passes loop through `wp.capture_while`, so a captured step needs no host read."""
-        m = solver.model
+        passes loop through `wp.capture_while`, so a captured step needs no host read. view: the step's
+        `forces.base.StepView` (model, ctx, dt_array, stats, refresh_pairs), not the solver."""
+        m = view.model
         dev = m.device
         if self._shift is None or self._shift.shape[0] != m.fluid_count:
             self._shift = wp.zeros(m.fluid_count, dtype=wp.vec3, device=dev)
@@ -151,21 +152,21 @@ class ParticleShifting:
             self._passes_done = wp.zeros(1, dtype=int, device=dev)
             self._more = wp.zeros(1, dtype=int, device=dev)
         self._walls.reserve(m)  # outside the pass loop: a loop body captured on CUDA may not allocate
-        dt_array = solver.dt_array if dt is None else as_dt_array(dt, dev)
+        dt_array = view.dt_array if dt is None else as_dt_array(dt, dev)
         h = m.support_radius
-        wp.launch(shift_plan_kernel, dim=1, inputs=[solver.stats, -1.0 if max_speed is None else float(max_speed), dt_array, self.strength, h, MAX_STEP_FACTOR * h * h, MAX_PASSES, 0.1 * m.spacing],
+        wp.launch(shift_plan_kernel, dim=1, inputs=[view.stats, -1.0 if max_speed is None else float(max_speed), dt_array, self.strength, h, MAX_STEP_FACTOR * h * h, MAX_PASSES, 0.1 * m.spacing],
                   outputs=[self.plan, self._passes_done, self._more], device=dev)
 
         def one_pass():
             # 2 v_wall - v~_b on no-slip walls, v~_b on free-slip ones, from this step's corrected velocity
-            walls = self._walls.compute(solver, state, free_slip_mirror=True)
+            walls = self._walls.compute(view, state, free_slip_mirror=True)
             launch_particles(shift_kernel, m.fluid_count,
-                             [solver.ctx, state.velocity, state.density, walls, self.plan, self.surface_threshold, self.compression_threshold],
+                             [view.ctx, state.velocity, state.density, walls, self.plan, self.surface_threshold, self.compression_threshold],
                              [self._shift, self._velocity], device=dev)
             wp.launch(apply_shift_kernel, dim=m.fluid_count, inputs=[self._shift, self._velocity],
                       outputs=[state.position, state.velocity], device=dev)
             wp.launch(next_pass_kernel, dim=1, inputs=[self.plan], outputs=[self._passes_done, self._more], device=dev)
-            solver.refresh_pairs(state, gate=self._more)  # pair data and density at the shifted positions, for the next pass
+            view.refresh_pairs(state, gate=self._more)  # pair data and density at the shifted positions, for the next pass
 
         wp.capture_while(self._more, one_pass)
 

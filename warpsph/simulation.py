@@ -16,6 +16,7 @@ from . import interrupts
 from .diagnostics import DiagnosticsWriter, diagnostics_path, frame_diagnostics
 from .errors import OutputError, SimulationError, WarpsphError
 from .forces import VORTICITY_METHODS
+from .forces.base import plugin_fields
 from .forces.viscosity import ForceViscosity
 from .shifting import ParticleShifting
 from .model import ModelBuilder
@@ -114,18 +115,17 @@ class Simulation:
         method = VORTICITY_METHODS[fluid.vorticity]
         if method.name != "none":
             self.vorticity = method(self.model, self.state, fluid.vorticity_options)
-        vortex_viscosity = getattr(self.vorticity, "vortex_viscosity", 0.0)  # the energy-consistent micropolar form
-        viscosity = ForceViscosity(viscosity=fluid.viscosity + vortex_viscosity, xsph=fluid.xsph, operator=fluid.viscosity_operator)
+        methods = [self.vorticity] if self.vorticity is not None else []
+        added = sum(p.added_viscosity for p in methods)  # (forces/base.py: added_viscosity)
+        viscosity = ForceViscosity(viscosity=fluid.viscosity + added, xsph=fluid.xsph, operator=fluid.viscosity_operator)
         if viscosity.active():
             forces.append(viscosity)
-        if self.vorticity is not None:
-            forces.append(self.vorticity)
-            nu_t = getattr(self.vorticity, "nu_t", 0.0)
-            if fluid.viscosity + vortex_viscosity < 0.5 * nu_t and fluid.xsph == 0.0:
-                # once omega follows curl v / 2 the coupling acts like a viscosity of -nu_t / 2
-                warnings.warn(f"{scene.path}: fluid.micropolar.transfer_coefficient = {nu_t:g} exceeds twice fluid.viscosity "
-                              f"= {fluid.viscosity:g} and fluid.xsph = 0: the micropolar coupling may amplify noise "
-                              f"(set viscosity >= transfer_coefficient / 2 or xsph > 0)", stacklevel=2)
+        for plugin in methods:
+            forces.append(plugin)
+            for message in plugin.scene_warnings(fluid, scene.path):
+                warnings.warn(message, stacklevel=2)
+        self.force_plugins = list(forces)  # forces/base.py: their FIELDS are read, set and exported here
+        self._plugin_fields = plugin_fields(forces)
         self.solver = SOLVERS[scene.solver.name](self.model, self.state, options=scene.solver.options, forces=forces,
                                                  config=self.config, timers=self.timers, graph=graph,
                                                  shifting=ParticleShifting(fluid.shifting, compression_threshold=1.05) if fluid.shifting > 0.0 else None)
@@ -223,8 +223,8 @@ class Simulation:
 
     def fluid_numpy(self, *, refresh: bool = True) -> dict[str, np.ndarray]:
         """Fluid arrays in particle-id order: position [m] (n,3), velocity [m/s] (n,3), density [kg/m^3] (n,),
-        pressure [Pa] (n,), mass [kg] (n,), id (n,), vorticity = <curl v> [1/s] (n,3) and, for the
-        micropolar model, angular_velocity [rad/s] (n,3). `refresh` recomputes density and curl first."""
+        pressure [Pa] (n,), mass [kg] (n,), id (n,), vorticity = <curl v> [1/s] (n,3) and the force plug-ins'
+        FIELDS (forces/base.py, e.g. a spin field). `refresh` recomputes density and curl first."""
         if refresh:
             self.refresh_fields()
         order = self._order()
@@ -238,14 +238,15 @@ class Simulation:
             "id": st.particle_id.numpy()[order].astype(np.int64),
             "vorticity": self._curl.numpy()[order].astype(np.float64),
         }
-        if "angular_velocity" in st.fields:
-            out["angular_velocity"] = st.angular_velocity.numpy()[order].astype(np.float64)
+        for pf in self._plugin_fields:
+            out[pf.name] = st.fields[pf.name].numpy()[order].astype(np.float64)
         return out
 
     def set_fluid_numpy(self, **arrays) -> None:
         """Overwrite fluid fields from arrays in particle-id order: velocity=(n,3) [m/s], position=(n,3) [m],
-        angular_velocity=(n,3) [rad/s] (micropolar only)."""
-        names = {"velocity": "velocity", "position": "position", "angular_velocity": "angular_velocity"}
+        and the force plug-ins' settable (n,3) FIELDS (forces/base.py)."""
+        names = {"velocity": "velocity", "position": "position"}
+        names.update({f.name: f.name for f in self._plugin_fields if f.settable})
         self._edits += 1
         if "position" in arrays:
             self._unwrap_last = None  # positions set anew: unwrapping starts again from them
@@ -302,12 +303,12 @@ class Simulation:
     def diagnostics(self) -> dict:
         """Diagnostics of the current state (docs/methods.md), refreshed at the current positions."""
         f = self.fluid_numpy()
-        theta = getattr(self.vorticity, "microinertia", 0.0) or 0.0
-        if not math.isfinite(theta):  # inverse microinertia 0: spins are frozen; their momentum is not counted
-            theta = 0.0
+        extra = {}
+        for plugin in self.force_plugins:  # forces/base.py: diagnostics_inputs
+            extra.update(plugin.diagnostics_inputs(f))
         d = frame_diagnostics(mass=self.model.particle_mass, rest_density=self.model.rest_density,
                               position=self._unwrap(f["position"]), velocity=f["velocity"], density=f["density"], curl=f["vorticity"],
-                              angular_velocity=f.get("angular_velocity"), microinertia=theta)
+                              **extra)
         steps = max(self._iterations[0], 1)
         d.update(time=self.time, steps=self.step_count, dt=self.solver.dt, fluid_particles=self.model.fluid_count,
                  removed_particles=self.removed_count, removed_mass=self.removed_count * self.model.particle_mass,
@@ -453,8 +454,9 @@ class Simulation:
                 writer.set_obstacle_transform(g.name, frame, g.transform(self.time))
         primvars = {"density": f["density"], "pressure": f["pressure"], "vorticity": f["vorticity"],
                     "vorticityMagnitude": np.linalg.norm(f["vorticity"], axis=1)}
-        if "angular_velocity" in f:
-            primvars["angularVelocity"] = f["angular_velocity"]
+        for pf in self._plugin_fields:
+            if pf.primvar is not None:
+                primvars[pf.primvar] = f[pf.name]
         writer.write_frame(frame, positions=f["position"], velocities=f["velocity"], ids=f["id"], primvars=primvars)
 
     def _emit_frame(self, frame: int, writer, diag_writer, summary: RunSummary) -> None:

@@ -31,6 +31,7 @@ import warp as wp
 
 from ..parallel import launch_particles
 from ..sph import SPHContext, as_dt_array, corrected_velocity_gradient
+from .base import ForcePlugin
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -184,15 +185,15 @@ class WallVelocities:
             self._weight = wp.zeros(size, dtype=float, device=model.device)
             self._velocity = wp.zeros(size, dtype=wp.vec3, device=model.device)
 
-    def compute(self, solver, state, *, free_slip_mirror: bool) -> wp.array:
-        m = solver.model
+    def compute(self, view, state, *, free_slip_mirror: bool) -> wp.array:
+        m = view.model
         self.reserve(m)
         if m.boundary_count:
             self._weighted.zero_()
             self._weight.zero_()
-            wp.launch(scatter_fluid_velocity_kernel, dim=m.fluid_count, inputs=[solver.ctx, state.velocity],
+            wp.launch(scatter_fluid_velocity_kernel, dim=m.fluid_count, inputs=[view.ctx, state.velocity],
                       outputs=[self._weighted, self._weight], device=m.device)
-            wp.launch(wall_velocity_kernel, dim=m.boundary_count, inputs=[solver.ctx, self._weighted, self._weight, int(free_slip_mirror)],
+            wp.launch(wall_velocity_kernel, dim=m.boundary_count, inputs=[view.ctx, self._weighted, self._weight, int(free_slip_mirror)],
                       outputs=[self._velocity], device=m.device)
         return self._velocity
 
@@ -200,9 +201,11 @@ class WallVelocities:
 VISCOSITY_OPERATORS = ("standard", "consistent")  # the scene's fluid.viscosity_operator choices
 
 
-class ForceViscosity:
+class ForceViscosity(ForcePlugin):
     """Laminar viscosity nu [m^2/s] with no-slip walls, plus XSPH smoothing with coefficient c (0..1);
-    operator "standard" or "consistent" (module docstring)."""
+    operator "standard" or "consistent" (module docstring). A force plug-in (forces/base.py) built by
+    Simulation from fluid.viscosity (plus the plug-ins' added_viscosity), fluid.xsph and
+    fluid.viscosity_operator; it adds no state field."""
 
     name = "viscosity"
     OPERATORS = VISCOSITY_OPERATORS
@@ -220,25 +223,25 @@ class ForceViscosity:
     def active(self) -> bool:
         return self.nu > 0.0 or self.xsph > 0.0
 
-    def wall_velocities(self, solver, state) -> wp.array:
+    def wall_velocities(self, view, state) -> wp.array:
         """Per wall particle velocity [m/s] seen by the viscosity: the Adami 2012 extrapolation on no-slip
         walls; with the consistent operator the interpolated fluid velocity on free-slip walls."""
-        return self._walls.compute(solver, state, free_slip_mirror=self.operator == "consistent")
+        return self._walls.compute(view, state, free_slip_mirror=self.operator == "consistent")
 
-    def apply(self, solver, state, accel, dt) -> None:
+    def apply(self, view, state, accel, dt) -> None:
         """accel += viscosity + XSPH for a step of dt [s] (a float or the solver's float64 device array)."""
-        m = solver.model
+        m = view.model
         dt = as_dt_array(dt, m.device)
-        walls = self.wall_velocities(solver, state) if self.nu > 0.0 else m.boundary_velocity
+        walls = self.wall_velocities(view, state) if self.nu > 0.0 else m.boundary_velocity
         if self.operator == "consistent" and self.nu > 0.0:
             if self._grad_v is None or self._grad_v.shape[0] != m.fluid_count:
                 self._grad_v = wp.zeros(m.fluid_count, dtype=wp.mat33, device=m.device)
-            launch_particles(velocity_gradient_kernel, m.fluid_count, [solver.ctx, state.velocity, state.density, walls],
+            launch_particles(velocity_gradient_kernel, m.fluid_count, [view.ctx, state.velocity, state.density, walls],
                              [self._grad_v], device=m.device)
             launch_particles(consistent_viscosity_xsph_kernel, m.fluid_count,
-                             [solver.ctx, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph, dt],
+                             [view.ctx, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph, dt],
                              [accel], device=m.device)
             return
         launch_particles(viscosity_xsph_kernel, m.fluid_count,
-                         [solver.ctx, state.position, state.velocity, state.density, walls, self.nu, self.xsph, dt],
+                         [view.ctx, state.position, state.velocity, state.density, walls, self.nu, self.xsph, dt],
                          [accel], device=m.device)

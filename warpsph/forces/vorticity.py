@@ -1,8 +1,9 @@
 """Vorticity methods: scene name -> plug-in class (each declares PARAMETERS).
 
-Both methods are force plug-ins in the style of `viscosity.py`: `apply(solver, state, accel, dt)` is
-called after the neighbour lists and densities of the step exist; it adds into the shared
-acceleration array `accel` [m/s^2] (integrated by the solver as v += dt accel). One code path serves
+Each method is a force plug-in under the contract of `forces/base.py`: `apply(view, state, accel, dt)` is
+called after the neighbour lists and densities of the step exist (`view`: the model and the step's SPH
+context); it adds into the shared acceleration array `accel` [m/s^2] (integrated by the solver as
+v += dt accel). A method's extra state (micropolar's angular velocity) is declared in its FIELDS. One code path serves
 2D and 3D: 2D runs in the z = 0 plane with vec3 data, where every curl lies along z.
 
 Operators (docs/methods.md, V_j = m / rho_j, gradW_ij = grad_i W(x_i - x_j)):
@@ -20,11 +21,12 @@ import warp as wp
 from ..params import Param
 from ..parallel import launch_particles
 from ..sph import SPHContext, as_dt_array, curl_velocity, step_dt
+from .base import ForcePlugin, StateField
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
 
-class VorticityNone:
+class VorticityNone(ForcePlugin):
     """Classical SPH: no vorticity model."""
 
     name = "none"
@@ -73,7 +75,7 @@ def confinement_force_kernel(first: int, ctx: SPHContext, density: wp.array(dtyp
         accel[i] = accel[i] + epsilon * wp.cross(eta / length, omega[i])
 
 
-class ForceVorticityConfinement:
+class ForceVorticityConfinement(ForcePlugin):
     """Vorticity confinement (seed: 'Vorticity confinement'): omega = <curl v>, eta = <grad |omega|>,
     N = eta / |eta|, a += epsilon (N x omega). Amplifies existing vortices, creates none, does not
     conserve momentum. The XSPH step of the method is the fluid's own `xsph` coefficient (done with
@@ -103,10 +105,10 @@ class ForceVorticityConfinement:
         """omega_i = <curl v>_i [1/s] of the last `apply` (in the particle order of that step)."""
         self._norm = wp.zeros(n, dtype=float, device=dev)
 
-    def apply(self, solver, state, accel, dt) -> None:
+    def apply(self, view, state, accel, dt) -> None:
         """(a) omega = <curl v>; (b) eta = <grad |omega|>, N = eta/|eta|; (c) accel += epsilon (N x omega)."""
-        m = solver.model
-        n, dev, ctx = m.fluid_count, m.device, solver.ctx
+        m = view.model
+        n, dev, ctx = m.fluid_count, m.device, view.ctx
         launch_particles(confinement_curl_kernel, n, [ctx, state.position, state.velocity, state.density],
                          [self.vorticity, self._norm], device=dev)
         if self.epsilon != 0.0:
@@ -172,7 +174,7 @@ def micropolar_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v
     omega_next[i] = wi
 
 
-class ForceMicropolar:
+class ForceMicropolar(ForcePlugin):
     """Micropolar model (Bender et al. 2018): each particle carries an angular velocity omega,
     a += nu_t <curl omega>, Theta d omega/dt = nu_t (<curl v> - 2 omega) (the -2 omega term implicit,
     stable for any dt), plus XSPH smoothing of omega. The energy-consistent form adds the vortex
@@ -183,6 +185,7 @@ class ForceMicropolar:
     velocity). nu_t = 0 reproduces the classical run; inverse_microinertia = 0 freezes omega."""
 
     name = "micropolar"
+    FIELDS = (StateField("angular_velocity", primvar="angularVelocity", settable=True, unit="rad/s"),)
     PARAMETERS = (
         Param("transfer_coefficient", "float", 0.1, 0.0, 10.0, "m^2/s", "nu_t = mu_t / rho, couples v and omega"),
         Param("inverse_microinertia", "float", 0.5, 0.0, 1e4, "1/m^2", "1 / Theta"),
@@ -202,6 +205,7 @@ class ForceMicropolar:
         self.form = str(opt["form"])
         self.vortex_viscosity = 0.5 * self.nu_t if self.form == "energy_consistent" else 0.0
         """nu_r [m^2/s] added to the fluid's viscosity by the energy-consistent form (0 for the published one)."""
+        self.added_viscosity = self.vortex_viscosity
         self.inverse_microinertia = float(opt["inverse_microinertia"])
         self.angular_xsph = float(opt["angular_xsph"])
         # Theta [m^2]; inverse 0 = infinite microinertia: omega never changes
@@ -214,7 +218,7 @@ class ForceMicropolar:
         """<curl v>_i [1/s] of the last `apply` (in the particle order of that step)."""
         self._omega_next = wp.zeros(n, dtype=wp.vec3, device=dev)
 
-    def apply(self, solver, state, accel, dt) -> None:
+    def apply(self, view, state, accel, dt) -> None:
         """dt [s]: a float or the solver's float64 device array. accel += nu_t <curl omega(old)>; omega <- implicit update from <curl v> at this step's velocity.
 
         Discrete forms. Linear force: the difference form sum_j V_j (omega_i - omega_j) x gradW_ij is NOT
@@ -235,15 +239,33 @@ class ForceMicropolar:
         Note: without the (mu + mu_t) lap v term of the full micropolar equations, the coupling acts as an
         anti-viscosity nu_t / 2 once omega follows <curl v> / 2; the laminar viscosity or XSPH must damp it.
         """
-        m = solver.model
+        m = view.model
         n, dev = m.fluid_count, m.device
         update = self.inverse_microinertia > 0.0
         launch_particles(micropolar_kernel, n,
-                         [solver.ctx, state.position, state.velocity, state.density, state.angular_velocity, self.nu_t,
+                         [view.ctx, state.position, state.velocity, state.density, state.angular_velocity, self.nu_t,
                           self.nu_t * self.inverse_microinertia, self.angular_xsph, as_dt_array(dt, dev), int(update)],
                          [accel, self.vorticity, self._omega_next], device=dev)
         if update:
             wp.copy(state.angular_velocity, self._omega_next)
 
+    def diagnostics_inputs(self, fields: dict) -> dict:
+        """The spin for the spin energy and angular momentum: angular_velocity [rad/s] and Theta [m^2]
+        (0 for an infinite microinertia: frozen spins, whose momentum is not counted)."""
+        theta = self.microinertia
+        if not math.isfinite(theta):
+            theta = 0.0
+        return {"angular_velocity": fields.get("angular_velocity"), "microinertia": theta}
+
+    def scene_warnings(self, fluid, path) -> list[str]:
+        """Once omega follows curl v / 2 the coupling acts like a viscosity of -nu_t / 2."""
+        nu_t = self.nu_t
+        if fluid.viscosity + self.added_viscosity < 0.5 * nu_t and fluid.xsph == 0.0:
+            return [f"{path}: fluid.micropolar.transfer_coefficient = {nu_t:g} exceeds twice fluid.viscosity "
+                    f"= {fluid.viscosity:g} and fluid.xsph = 0: the micropolar coupling may amplify noise "
+                    f"(set viscosity >= transfer_coefficient / 2 or xsph > 0)"]
+        return []
+
 
 VORTICITY_METHODS = {"none": VorticityNone, "confinement": ForceVorticityConfinement, "micropolar": ForceMicropolar}
+"""Registry: the scene's fluid.vorticity name -> plug-in class (forces/base.py); a new method is one entry."""

@@ -10,6 +10,7 @@ import warp as wp
 from ..errors import SimulationError
 from ..neighbors import NeighborList
 from ..parallel import launch_particles
+from ..forces.base import StepView
 from ..sph import SPHContext, as_dt_array
 from . import common as report_slots
 from .common import (REPORT_OVERFLOW, REPORT_SIZE, SOLVES_SIZE, add_scaled_kernel, begin_step_kernel, advect_kernel, density_kernel, fill_gravity_kernel,
@@ -35,8 +36,9 @@ class SolverBase:
     """Shared machinery; subclasses implement `advance`, the part of a step after the neighbour search.
 
     The step reads one fluid->fluid and one fluid->boundary CSR list, built by `update_neighbors`.
-    Non-pressure forces are plug-ins (objects with `apply(solver, state, accel, dt)`, dt a one-element
-    float64 device array [s]) that add into one shared acceleration array that starts with gravity.
+    Non-pressure forces are plug-ins (forces/base.py: `apply(view, state, accel, dt)`, view a `StepView`
+    of the step, dt a one-element float64 device array [s]) that add into one shared acceleration
+    array that starts with gravity; particle shifting reads the same view.
 
     A step keeps its decisions on the device: dt (`dt_array`, float64), the solves' stopping tests and
     the shifting passes are written by kernels and steer the loops through `wp.capture_while`, so a
@@ -89,6 +91,7 @@ class SolverBase:
         self.reuse_lists = False  # host copy of search_needed == 0, during a step
         self.gate_open = wp.ones(1, dtype=int, device=dev)
         self.step_graph = StepGraph(self, resolve_graph_mode(graph, dev, n))  # capture/replay (solvers/graph.py)
+        self.view = StepView(self)  # what force plug-ins and shifting may read (forces/base.py)
 
     # --- the step graph's state, read by callers and tests ---------------------------------------
     @property
@@ -184,7 +187,7 @@ class SolverBase:
         wp.launch(fill_gravity_kernel, dim=self.model.fluid_count, inputs=[self.accel, wp.vec3(*self.model.gravity)], device=self.model.device)
         dt_array = self.dt_array if dt is None else as_dt_array(dt, self.model.device)
         for force in self.forces:
-            force.apply(self, state, self.accel, dt_array)
+            force.apply(self.view, state, self.accel, dt_array)
         return self.accel
 
     def add_scaled(self, v: wp.array, a: wp.array) -> None:
@@ -194,7 +197,7 @@ class SolverBase:
     def advect(self, state) -> None:
         """x += dt v (wrapped on periodic axes), after particle shifting when it is on."""
         if self.shifting is not None:
-            self.shifting.apply(self, state)
+            self.shifting.apply(self.view, state)
         wp.launch(advect_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, self.dt_array,
                                                                      wp.vec3(*self.model.domain_lo), wp.vec3(*self.model.period)],
                   device=self.model.device)
