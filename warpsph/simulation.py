@@ -274,8 +274,38 @@ class Simulation:
         """Resume from a checkpoint of the same scene written by `save_checkpoint`; returns its metadata."""
         from .io.checkpoint import load_checkpoint
 
+        return load_checkpoint(self, path)
+
+    def state_dict(self) -> dict:
+        """Everything a resumed run needs, bit for bit: {"fields": {name: array} of every state field in the
+        live (cell-reordered) order, "time" [s], "step_count" (sets the reorder phase), "fluid_count",
+        "removed_count", "solver": `solver.state_dict()`} (io/checkpoint.py writes it)."""
+        return {"fields": {name: arr.numpy() for name, arr in self.state.fields.items()}, "time": self.time,
+                "step_count": self.step_count, "fluid_count": self.model.fluid_count, "removed_count": self.removed_count,
+                "solver": self.solver.state_dict()}
+
+    def load_state_dict(self, d: dict, *, where: str = "state") -> None:
+        """Restore a `state_dict` of the same scene (the particle count may have shrunk by removals; the
+        fields are assigned in place, so a captured step stays valid); WarpsphError, prefixed by `where`,
+        when it does not match."""
         self._edits += 1
-        meta = load_checkpoint(self, path)
+        removed = int(d.get("removed_count", 0))
+        count, solver = int(d["fluid_count"]), d["solver"]["name"]
+        if count + removed == self.model.fluid_count + self.removed_count and solver == self.solver.name \
+                and count != self.model.fluid_count:
+            self._resize(np.arange(count))  # particles had left the domain: the fields are overwritten below
+        if count != self.model.fluid_count or solver != self.solver.name:
+            raise WarpsphError(f"{where}: checkpoint of {count} particles ({solver}) does not match "
+                               f"this simulation ({self.model.fluid_count} particles, {self.solver.name})")
+        fields = d["fields"]
+        missing = [name for name in self.state.fields if name not in fields]
+        if missing:
+            raise WarpsphError(f"{where}: checkpoint lacks fields {', '.join(missing)} (saved with another vorticity method?)")
+        for name, arr in list(self.state.fields.items()):
+            arr.assign(wp.array(fields[name], dtype=arr.dtype, device=self.device))
+        self.time, self.step_count = float(d["time"]), int(d["step_count"])
+        self.removed_count = removed
+        self.solver.load_state_dict(d["solver"])
         self._edits += 1
         self._unwrap_last = None
 
@@ -298,7 +328,6 @@ class Simulation:
         unwrapped = unwrapped + d
         self._unwrap_last = (x.copy(), unwrapped)
         return unwrapped
-        return meta
 
     def diagnostics(self) -> dict:
         """Diagnostics of the current state (docs/methods.md), refreshed at the current positions."""

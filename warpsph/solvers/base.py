@@ -315,6 +315,14 @@ class SolverBase:
         self.dt_array.assign(np.array([self.dt], dtype=np.float64))
         self.step_graph.invalidate()  # the captured step took the old history's branches
 
+    def state_dict(self) -> dict:
+        """What a checkpoint keeps of the solver: {"name", "dt" (the last step's [s]), "last_dt" (`solve_history`)}."""
+        return {"name": self.name, "dt": self.dt, "last_dt": self.solve_history()}
+
+    def load_state_dict(self, d: dict) -> None:
+        """Restore what `state_dict` returned (the fields are the Simulation's)."""
+        self.restore_history(float(d["dt"]), d.get("last_dt") or {})
+
     def write_report(self) -> None:
         """report <- dt, the step's stats and the solves' iterations and errors (the last launch of `advance`)."""
         wp.launch(step_report_kernel, dim=1, inputs=[self.dt_array, self.stats, self.solves], outputs=[self.report], device=self.model.device)
