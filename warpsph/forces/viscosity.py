@@ -24,117 +24,21 @@ Shepard-interpolated at b. The velocity then equals v_wall on the wall surface i
 between the fluid and the boundary layers), instead of at the boundary particles. With the consistent
 operator free-slip wall particles enter with v~_b itself (no shear across the wall); with the standard
 one they are left out.
+
+Each operator is one file (`viscosity_standard.py`, `viscosity_consistent.py`) registered in
+`VISCOSITY_METHODS`; this module keeps the wall velocities both (and particle shifting) share and the
+`ForceViscosity` plug-in that dispatches to the scene's operator.
 """
 from __future__ import annotations
 
 import warp as wp
 
-from ..parallel import launch_particles
-from ..sph import SPHContext, as_dt_array, corrected_velocity_gradient
+from ..sph import SPHContext, as_dt_array
 from .base import ForcePlugin
+from .viscosity_consistent import ViscosityConsistent, consistent_viscosity_xsph_kernel, velocity_gradient_kernel  # noqa: F401
+from .viscosity_standard import ViscosityStandard, pair_volume, viscosity_xsph_kernel  # noqa: F401
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
-
-
-@wp.func
-def pair_volume(mass: float, rho_i: float, rho_j: float) -> float:
-    """V_ij = 2 m / (rho_i + rho_j) [m^d]: a volume symmetric in i and j (V_j on a uniform density)."""
-    return 2.0 * mass / (rho_i + rho_j)
-
-
-@wp.kernel
-def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
-                          wall_velocity: wp.array(dtype=wp.vec3), nu: float, xsph: wp.float64, dt: wp.array(dtype=wp.float64),
-                          accel: wp.array(dtype=wp.vec3)):
-    """a_i += 2 (d + 2) nu sum_j V_ij (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) gradW_ij   (walls at their velocity)
-    a_i += (c / dt) sum_j V_ij (v_j - v_i) W_ij                                           (XSPH as a rate)
-    with the pair volume V_ij = 2 m / (rho_i + rho_j), the same for i -> j and j -> i: every pair's two
-    accelerations are equal and opposite, so linear momentum is conserved to round-off."""
-    i = first + wp.tid()
-    rho_i = density[i]
-    xsph_rate = float(xsph / dt[0])
-    vi = v[i]
-    eps = 0.01 * ctx.kp.h * ctx.kp.h
-    visc = 2.0 * float(ctx.dimension + 2) * nu
-    a = wp.vec3(0.0)
-    n = ctx.fluid_offsets[i]
-    n_end = ctx.fluid_offsets[i + 1]
-    while n < n_end:
-        j = ctx.fluid_indices[n]
-        xij = ctx.fluid_x[n]
-        vij = vi - v[j]
-        vol = pair_volume(ctx.mass, rho_i, density[j])
-        r2 = wp.dot(xij, xij)
-        a += (visc * vol * wp.dot(vij, xij) / (r2 + eps)) * ctx.fluid_grad[n]
-        a -= (xsph_rate * vol * ctx.fluid_w[n]) * vij
-        n += 1
-    if visc > 0.0:
-        n = ctx.boundary_offsets[i]
-        n_end = ctx.boundary_offsets[i + 1]
-        while n < n_end:
-            b = ctx.boundary_indices[n]
-            xib = ctx.boundary_x[n]
-            vib = vi - wall_velocity[b]
-            vol = ctx.boundary_psi[b] / ctx.rest_density
-            a += (visc * ctx.boundary_noslip[b] * vol * wp.dot(vib, xib) / (wp.dot(xib, xib) + eps)) * ctx.boundary_grad[n]
-            n += 1
-    accel[i] = accel[i] + a
-
-
-@wp.kernel
-def velocity_gradient_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
-                             wall_velocity: wp.array(dtype=wp.vec3), grad_v: wp.array(dtype=wp.mat33)):
-    """grad_v[i] = the corrected velocity gradient G_i [1/s] (`sph.corrected_velocity_gradient`)."""
-    i = first + wp.tid()
-    grad_v[i] = corrected_velocity_gradient(ctx, i, v, density, wall_velocity)
-
-
-@wp.func
-def laplacian_weight(xij: wp.vec3, grad: wp.vec3, volume: float, eps: float) -> float:
-    """w_ij = -2 V_j (x_ij . gradW_ij) / (|x_ij|^2 + eps) >= 0 [1/m^2]: the pair weight of the
-    consistent Laplacian (and of Morris' form)."""
-    return -2.0 * volume * wp.dot(xij, grad) / (wp.dot(xij, xij) + eps)
-
-
-@wp.kernel
-def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
-                                     wall_velocity: wp.array(dtype=wp.vec3), grad_v: wp.array(dtype=wp.mat33), nu: float,
-                                     xsph: wp.float64, dt: wp.array(dtype=wp.float64), accel: wp.array(dtype=wp.vec3)):
-    """a_i += nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji)   (`laplacian_weight`;
-    walls at their viscous velocity)
-    a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                                  (XSPH as a rate, fluid only)."""
-    i = first + wp.tid()
-    xsph_rate = float(xsph / dt[0])
-    vi = v[i]
-    gi = grad_v[i]
-    eps = 0.01 * ctx.kp.h * ctx.kp.h
-    lap = wp.vec3(0.0)
-    moment = float(0.0)
-    a = wp.vec3(0.0)
-    n = ctx.fluid_offsets[i]
-    n_end = ctx.fluid_offsets[i + 1]
-    while n < n_end:
-        j = ctx.fluid_indices[n]
-        xij = ctx.fluid_x[n]
-        vol = ctx.mass / density[j]
-        w = laplacian_weight(xij, ctx.fluid_grad[n], vol, eps)
-        lap += w * (v[j] - vi + gi * xij)
-        moment += w * wp.dot(xij, xij)
-        a += (xsph_rate * pair_volume(ctx.mass, density[i], density[j]) * ctx.fluid_w[n]) * (v[j] - vi)
-        n += 1
-    if nu > 0.0:
-        n = ctx.boundary_offsets[i]
-        n_end = ctx.boundary_offsets[i + 1]
-        while n < n_end:
-            b = ctx.boundary_indices[n]
-            xib = ctx.boundary_x[n]
-            w = laplacian_weight(xib, ctx.boundary_grad[n], ctx.boundary_psi[b] / ctx.rest_density, eps)
-            lap += w * (wall_velocity[b] - vi + gi * xib)
-            moment += w * wp.dot(xib, xib)
-            n += 1
-        if moment > 0.0:
-            a += (nu * 2.0 * float(ctx.dimension) / moment) * lap
-    accel[i] = accel[i] + a
 
 
 @wp.kernel
@@ -198,7 +102,9 @@ class WallVelocities:
         return self._velocity
 
 
-VISCOSITY_OPERATORS = ("standard", "consistent")  # the scene's fluid.viscosity_operator choices
+VISCOSITY_METHODS = {"standard": ViscosityStandard, "consistent": ViscosityConsistent}
+"""Registry: the scene's fluid.viscosity_operator name -> method class (one file per method)."""
+VISCOSITY_OPERATORS = tuple(VISCOSITY_METHODS)  # the scene's fluid.viscosity_operator choices
 
 
 class ForceViscosity(ForcePlugin):
@@ -218,7 +124,8 @@ class ForceViscosity(ForcePlugin):
         self.operator = operator
         self.explicit_nu = self.nu
         self._walls = WallVelocities()
-        self._grad_v = None
+        self._method = VISCOSITY_METHODS[operator]()
+        self._xsph_only = self._method if operator == "standard" else ViscosityStandard()  # nu = 0: XSPH alone, one pass
 
     def active(self) -> bool:
         return self.nu > 0.0 or self.xsph > 0.0
@@ -226,22 +133,12 @@ class ForceViscosity(ForcePlugin):
     def wall_velocities(self, view, state) -> wp.array:
         """Per wall particle velocity [m/s] seen by the viscosity: the Adami 2012 extrapolation on no-slip
         walls; with the consistent operator the interpolated fluid velocity on free-slip walls."""
-        return self._walls.compute(view, state, free_slip_mirror=self.operator == "consistent")
+        return self._walls.compute(view, state, free_slip_mirror=self._method.free_slip_mirror)
 
     def apply(self, view, state, accel, dt) -> None:
         """accel += viscosity + XSPH for a step of dt [s] (a float or the solver's float64 device array)."""
         m = view.model
         dt = as_dt_array(dt, m.device)
         walls = self.wall_velocities(view, state) if self.nu > 0.0 else m.boundary_velocity
-        if self.operator == "consistent" and self.nu > 0.0:
-            if self._grad_v is None or self._grad_v.shape[0] != m.fluid_count:
-                self._grad_v = wp.zeros(m.fluid_count, dtype=wp.mat33, device=m.device)
-            launch_particles(velocity_gradient_kernel, m.fluid_count, [view.ctx, state.velocity, state.density, walls],
-                             [self._grad_v], device=m.device)
-            launch_particles(consistent_viscosity_xsph_kernel, m.fluid_count,
-                             [view.ctx, state.velocity, state.density, walls, self._grad_v, self.nu, self.xsph, dt],
-                             [accel], device=m.device)
-            return
-        launch_particles(viscosity_xsph_kernel, m.fluid_count,
-                         [view.ctx, state.position, state.velocity, state.density, walls, self.nu, self.xsph, dt],
-                         [accel], device=m.device)
+        method = self._method if self.nu > 0.0 else self._xsph_only
+        method.apply(view, state, accel, dt, nu=self.nu, xsph=self.xsph, walls=walls)
