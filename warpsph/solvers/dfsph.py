@@ -275,11 +275,11 @@ class SolverDFSPH(SolverBase):
         self.corrected_fluid_grad = None
         self.corrected_boundary_grad = None
         self.ctx_corrected = None
-        self.last_dt = wp.zeros(3, dtype=wp.float64, device=dev)  # the previous solves' dt [s] (slot 0 density, 1 divergence)
+        self.last_dt = wp.zeros(3, dtype=wp.float64, device=dev)  # the previous solves' dt [s] (slot 0 density or velocity, 1 divergence, 2 position)
         self.warm_scales = wp.zeros(3, dtype=wp.float64, device=dev)
         self.iterations = wp.zeros(1, dtype=int, device=dev)
         self.more = wp.zeros(1, dtype=int, device=dev)
-        self._solved = [False, False, False]  # whether each solve (slot 0 density, 1 divergence) ran before: a warm start from its kappa
+        self._solved = [False, False, False]  # whether each solve (slots as last_dt) ran before: a warm start from its kappa
         self._launch_cache = {}  # (divergence, warm, ranges, the arrays' addresses) -> recorded residual and correction launches
 
     def solve_history(self) -> dict:
@@ -304,7 +304,7 @@ class SolverDFSPH(SolverBase):
         m, opt = self.model, self.options
         velocity = state.velocity if velocity is None else velocity
         ctx, factor = (self.ctx_corrected, self.factor_corrected) if corrected else (self.ctx, self.factor)
-        # position mode: particles with a full support (rho >= SURF rho0) have signed residuals; the free surface's are clamped
+        # position mode: particles with a full support (rho >= SURFACE_DENSITY rho0) have signed residuals; the free surface's are clamped
         signed_above = SURFACE_DENSITY * m.rest_density if self.position_correction else 1e30
         key = (divergence, warm, slot, velocity.ptr, corrected, tuple(particle_ranges(m.fluid_count, m.device)), self._fingerprint(state))
         cached = self._launch_cache.get(key)
