@@ -88,4 +88,4 @@ def test_version_and_scene_list(capsys):
     names = [line.split()[0] for line in lines]
     assert "splash_3d" in names and "dam_break" in names
     assert all("/" not in line.split()[0] and len(line.split()) > 3 for line in lines)  # names + descriptions
-    assert any(line.startswith("dam_break ") and "3D dam break, the benchmark scene" in line for line in lines)
+    assert any(line.startswith("dam_break ") and "3D dam break benchmark" in line for line in lines)  # its first comment line
