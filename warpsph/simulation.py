@@ -1,20 +1,15 @@
-"""Simulation: builds Model, State and Solver from a Scene, steps it, writes frames and diagnostics."""
+"""Simulation: builds Model, State and Solver from a Scene, steps it and reads its fields and diagnostics;
+`run()` hands the run loop and its output (frames, CSV, checkpoints, RunSummary) to run.py."""
 from __future__ import annotations
 
 import math
-import os
-import signal
-import time as _time
 import warnings
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import warp as wp
 
-from . import interrupts
-from .diagnostics import DiagnosticsWriter, diagnostics_path, frame_diagnostics
-from .errors import OutputError, SimulationError, WarpsphError
+from .diagnostics import frame_diagnostics
+from .errors import SimulationError, WarpsphError
 from .forces import VORTICITY_METHODS
 from .forces.base import plugin_fields
 from .forces.viscosity import ForceViscosity
@@ -22,35 +17,12 @@ from .shifting import ParticleShifting
 from .model import ModelBuilder
 from .neighbors import cell_order
 from .parallel import cpu_threads
+from .run import RunSummary, run_simulation  # noqa: F401  (RunSummary re-exported: warpsph.simulation.RunSummary)
 from .solvers import SOLVERS
 from .solvers.base import GRAPH_MODES
 from .sph import curl_velocity_kernel
 from .timers import PhaseTimers
 from . import warp_runtime
-
-
-_interrupt_deferred = interrupts.deferred  # a frame is written whole (interrupts.py)
-
-
-@dataclass
-class RunSummary:
-    """What `Simulation.run` did: steps, wall seconds, frames, solver effort, worst density error."""
-
-    steps: int = 0
-    simulated_time: float = 0.0
-    wall_seconds: float = 0.0
-    frames: int = 0
-    mean_pressure_iterations: float = 0.0
-    mean_divergence_iterations: float = 0.0
-    max_density_error: float = 0.0
-    output: str | None = None
-    diagnostics_path: str | None = None
-    interrupted: bool = False
-    signal: int = 0  # the signal that interrupted the run (signal.SIGINT for Ctrl-C), 0 if none
-    checkpoint_path: str | None = None
-    removed: int = 0  # particles removed for leaving the domain
-    checkpoints: int = 0
-    phase_seconds: dict = field(default_factory=dict)
 
 
 class Simulation:
@@ -344,6 +316,15 @@ class Simulation:
                  mean_pressure_iterations=self._iterations[1] / steps, mean_divergence_iterations=self._iterations[2] / steps)
         return d, f
 
+    def record_frame(self, frame: int) -> tuple[dict, dict]:
+        """The diagnostics of frame `frame` at the current state (appended to `frame_diagnostics`, the solver
+        iteration counts since the previous frame then start again) and the fluid arrays it was taken from."""
+        d, f = self.diagnostics()
+        self._iterations = [0, 0, 0]
+        d["frame"] = frame
+        self.frame_diagnostics.append(d)
+        return d, f
+
     # --- running ------------------------------------------------------------------------------
     def run(self, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
             progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
@@ -356,173 +337,9 @@ class Simulation:
         no frame leaves no file.
         checkpoint_every K: after every K-th frame and the last one save a checkpoint to `checkpoint`
         (default <output>.checkpoint.npz), replaced each time; frames are numbered round(time * fps),
-        so a run resumed from a checkpoint continues the numbers."""
-        end = float(end_time if end_time is not None else self.config.end_time)
-        fps = float(fps if fps is not None else self.config.fps)
-        summary = RunSummary(output=str(output) if output else None)
-        if checkpoint_every is not None:  # checked before any file is created
-            if int(checkpoint_every) != checkpoint_every or checkpoint_every < 1:
-                raise WarpsphError(f"--checkpoint-every: expected a whole number of frames >= 1, got {checkpoint_every!r}")
-            if checkpoint is None and output is None:
-                raise WarpsphError("--checkpoint-every: needs an output (the checkpoint is written beside it)")
-            checkpoint = Path(checkpoint) if checkpoint is not None else Path(output).with_suffix(".checkpoint.npz")
-            summary.checkpoint_path = str(checkpoint)
-        writer, diag_writer = self._open_outputs(output, fps, ascii, diagnostics, summary)
-        wall0 = _time.perf_counter()
-        frame = int(round(self.time * fps))
-        first_frame = frame
-        total_p = total_d = 0
-        steps_start = self.step_count
-        failure = None
-        try:
-            self._emit_frame(frame, writer, diag_writer, summary)
-            while self.time < end - 1e-9 * max(end, 1.0):
-                target = min((frame + 1) / fps, end)
-                while self.time < target - 1e-9 * max(target, 1.0):
-                    info = self.step(dt_limit=target - self.time)
-                    total_p += info.pressure_iterations
-                    total_d += info.divergence_iterations
-                    if progress is not None:
-                        progress(self)
-                frame += 1
-                self.remove_outside()
-                self._emit_frame(frame, writer, diag_writer, summary)
-                last = not self.time < end - 1e-9 * max(end, 1.0)
-                if checkpoint_every is not None and ((frame - first_frame) % checkpoint_every == 0 or last):
-                    with self.timers.phase("output"), _interrupt_deferred():
-                        self.save_checkpoint(checkpoint, frame=frame, fps=fps)
-                        summary.checkpoints += 1
-        except KeyboardInterrupt as e:
-            summary.interrupted = True
-            summary.signal = getattr(e, "signum", signal.SIGINT)
-        except OSError as e:
-            failure = e
-        finally:
-            closing = self._close_outputs(writer, diag_writer, summary)
-            failure = failure or closing
-            summary.removed = self.removed_count
-            summary.steps = self.step_count - steps_start
-            summary.simulated_time = self.time
-            summary.wall_seconds = _time.perf_counter() - wall0
-            summary.mean_pressure_iterations = total_p / max(summary.steps, 1)
-            summary.mean_divergence_iterations = total_d / max(summary.steps, 1)
-            summary.phase_seconds = dict(self.timers.seconds)
-        if failure is not None:
-            raise _output_error(failure, output, summary.frames) from None
-        return summary
-
-    def _open_outputs(self, output, fps: float, ascii, diagnostics, summary: RunSummary):
-        """(UsdWriter, DiagnosticsWriter) for `output`, either None; the CSV is created first (it fails
-        fast on a directory in the way); a failure removes whatever was created and raises OutputError."""
-        if output is None:
-            return None, None
-        from .io.usd import UsdWriter
-
-        want_diag = self.scene.output.diagnostics if diagnostics is None else diagnostics
-        diag_path = diagnostics_path(output)
-        writer = diag_writer = None
-        try:
-            if want_diag:
-                diag_writer = DiagnosticsWriter(diag_path)
-                summary.diagnostics_path = str(diag_path)
-            writer = UsdWriter(output, fps=fps, dimension=self.model.dimension, fluid_name=self.scene.fluid.name,
-                               particle_radius=self.model.particle_radius, ascii=ascii,
-                               metadata={"warpsph:surface": dict(self.scene.output.surface)},
-                               color_by=self.scene.output.color_by, color_max=self.scene.output.color_max)
-            self._write_walls(writer)
-        except BaseException as e:
-            self._discard_outputs(writer, diag_writer, output)
-            if isinstance(e, OSError):
-                raise _output_error(e, output, 0) from None
-            raise
-        return writer, diag_writer
-
-    def _close_outputs(self, writer, diag_writer, summary: RunSummary) -> OSError | None:
-        """Close both files (a signal during the close is held, then ends the run as interrupted); a
-        run that wrote no frame removes them. Returns the OSError of a close that failed, else None."""
-        try:
-            with _interrupt_deferred():
-                if summary.frames == 0 and summary.output:
-                    self._discard_outputs(writer, diag_writer, summary.output)
-                    return
-                try:
-                    if writer is not None:
-                        writer.close()  # .usdc: the merge of the chunks; on failure the file reads them
-                finally:
-                    if diag_writer is not None:
-                        diag_writer.close()
-        except KeyboardInterrupt as e:
-            summary.interrupted = True
-            summary.signal = summary.signal or getattr(e, "signum", signal.SIGINT)
-        except OSError as e:  # e.g. no room for the merge: every frame stays readable through the clips
-            return e
-        return None
-
-    @staticmethod
-    def _discard_outputs(writer, diag_writer, output) -> None:
-        """Close and remove the files a run created (it wrote no frame)."""
-        if diag_writer is not None:
-            diag_writer.close()
-            _remove(diag_writer.path)
-        if writer is not None:
-            writer.discard()  # nothing to save: the file, its clips folder and the private files go
-            _remove(output)
-
-    def _write_walls(self, writer) -> None:
-        for g in self.model.boundary_groups:
-            if g.mesh is not None:
-                writer.add_mesh_obstacle(g.name, g.mesh.vertices, g.mesh.faces, inside=g.inside)
-            else:
-                writer.add_box_wall(g.name, g.lo, g.hi, inside=g.inside, faces=g.faces, velocity=g.velocity)
-        if self.scene.output.boundary_particles and self.model.boundary_count:
-            writer.add_boundary_points("particles", self.model.boundary_position.numpy(), 2.0 * self.model.particle_radius)
-
-    def _write_usd_frame(self, writer, frame: int, f: dict) -> None:
-        for g in self.model.boundary_groups:
-            if g.moving:
-                writer.set_obstacle_transform(g.name, frame, g.transform(self.time))
-        primvars = {"density": f["density"], "pressure": f["pressure"], "vorticity": f["vorticity"],
-                    "vorticityMagnitude": np.linalg.norm(f["vorticity"], axis=1)}
-        for pf in self._plugin_fields:
-            if pf.primvar is not None:
-                primvars[pf.primvar] = f[pf.name]
-        writer.write_frame(frame, positions=f["position"], velocities=f["velocity"], ids=f["id"], primvars=primvars)
-
-    def _emit_frame(self, frame: int, writer, diag_writer, summary: RunSummary) -> None:
-        with self.timers.phase("output"), _interrupt_deferred():
-            d, f = self.diagnostics()
-            self._iterations = [0, 0, 0]
-            d["frame"] = frame
-            self.frame_diagnostics.append(d)
-            summary.max_density_error = max(summary.max_density_error, d["max_density_error"])
-            if diag_writer is not None:
-                diag_writer.write(d)
-            if writer is not None:
-                try:
-                    self._write_usd_frame(writer, frame, f)
-                except OSError:
-                    if diag_writer is not None:
-                        diag_writer.drop_last()  # the CSV keeps one row per frame in the USD
-                    raise
-                summary.frames += 1
-        if d["max_density_error"] > self.config.max_density_error_abort and self.step_count > 0:
-            raise SimulationError(f"max density error {100 * d['max_density_error']:.1f} % exceeds "
-                                  f"simulation.max_density_error_abort = {100 * self.config.max_density_error_abort:.1f} %; "
-                                  f"the run blew up (try a smaller dt_max or cfl)", step=self.step_count, time=self.time)
+        so a run resumed from a checkpoint continues the numbers. The loop and the writers live in run.py."""
+        return run_simulation(self, end_time, output, fps=fps, ascii=ascii, progress=progress, diagnostics=diagnostics,
+                              checkpoint_every=checkpoint_every, checkpoint=checkpoint)
 
 
-def _remove(path) -> None:
-    try:
-        os.unlink(path)
-    except OSError:
-        pass
-
-
-def _output_error(e: OSError, output, frames: int) -> OutputError:
-    """A one-line OutputError for an OSError of the writers: the file, 'output', the reason and what was kept."""
-    reason = e.strerror or str(e)
-    kept = f"; the {frames} frames written before it are kept" if frames else "; nothing was written"
-    csv_file = e.filename is not None and str(e.filename).endswith(".diagnostics.csv")
-    if e.filename is not None and str(e.filename).endswith(".checkpoint.npz"):
-        return OutputError(e.filename, "--checkpoint-every", f"cannot write: {reason}{kept}")
-    return OutputError(e.filename if csv_file else output, "output", f"cannot write: {reason}{kept}")
+__all__ = ["Simulation", "RunSummary"]

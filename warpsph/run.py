@@ -1,0 +1,233 @@
+"""The run loop and its output: `run_simulation(sim, ...)` (behind `Simulation.run`) integrates a
+`Simulation` to the end time and owns what a run writes: the USD frames (io/usd.py), the diagnostics
+CSV rows (diagnostics.py), the checkpoints (io/checkpoint.py), the signal deferral that keeps a frame
+whole (interrupts.py) and the `RunSummary`. The simulation state (stepping, fields, diagnostics of
+the current state) stays in simulation.py."""
+from __future__ import annotations
+
+import os
+import signal
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import interrupts
+from .diagnostics import DiagnosticsWriter, diagnostics_path
+from .errors import OutputError, SimulationError, WarpsphError
+
+
+_interrupt_deferred = interrupts.deferred  # a frame is written whole (interrupts.py)
+
+
+@dataclass
+class RunSummary:
+    """What `Simulation.run` did: steps, wall seconds, frames, solver effort, worst density error."""
+
+    steps: int = 0
+    simulated_time: float = 0.0
+    wall_seconds: float = 0.0
+    frames: int = 0
+    mean_pressure_iterations: float = 0.0
+    mean_divergence_iterations: float = 0.0
+    max_density_error: float = 0.0
+    output: str | None = None
+    diagnostics_path: str | None = None
+    interrupted: bool = False
+    signal: int = 0  # the signal that interrupted the run (signal.SIGINT for Ctrl-C), 0 if none
+    checkpoint_path: str | None = None
+    removed: int = 0  # particles removed for leaving the domain
+    checkpoints: int = 0
+    phase_seconds: dict = field(default_factory=dict)
+
+
+def run_simulation(sim, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
+                   progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
+                   checkpoint=None) -> RunSummary:
+    """`Simulation.run` (its docstring says what the arguments do): a `Runner` for `sim`, run once."""
+    return Runner(sim).run(end_time, output, fps=fps, ascii=ascii, progress=progress, diagnostics=diagnostics,
+                           checkpoint_every=checkpoint_every, checkpoint=checkpoint)
+
+
+class Runner:
+    """Runs one `Simulation` to an end time, writing its frames, CSV rows and checkpoints."""
+
+    def __init__(self, sim):
+        self.sim = sim
+
+    def run(self, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
+            progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
+            checkpoint=None) -> RunSummary:
+        """See `Simulation.run`."""
+        sim = self.sim
+        end = float(end_time if end_time is not None else sim.config.end_time)
+        fps = float(fps if fps is not None else sim.config.fps)
+        summary = RunSummary(output=str(output) if output else None)
+        if checkpoint_every is not None:  # checked before any file is created
+            if int(checkpoint_every) != checkpoint_every or checkpoint_every < 1:
+                raise WarpsphError(f"--checkpoint-every: expected a whole number of frames >= 1, got {checkpoint_every!r}")
+            if checkpoint is None and output is None:
+                raise WarpsphError("--checkpoint-every: needs an output (the checkpoint is written beside it)")
+            checkpoint = Path(checkpoint) if checkpoint is not None else Path(output).with_suffix(".checkpoint.npz")
+            summary.checkpoint_path = str(checkpoint)
+        writer, diag_writer = self._open_outputs(output, fps, ascii, diagnostics, summary)
+        wall0 = _time.perf_counter()
+        frame = int(round(sim.time * fps))
+        first_frame = frame
+        total_p = total_d = 0
+        steps_start = sim.step_count
+        failure = None
+        try:
+            self._emit_frame(frame, writer, diag_writer, summary)
+            while sim.time < end - 1e-9 * max(end, 1.0):
+                target = min((frame + 1) / fps, end)
+                while sim.time < target - 1e-9 * max(target, 1.0):
+                    info = sim.step(dt_limit=target - sim.time)
+                    total_p += info.pressure_iterations
+                    total_d += info.divergence_iterations
+                    if progress is not None:
+                        progress(sim)
+                frame += 1
+                sim.remove_outside()
+                self._emit_frame(frame, writer, diag_writer, summary)
+                last = not sim.time < end - 1e-9 * max(end, 1.0)
+                if checkpoint_every is not None and ((frame - first_frame) % checkpoint_every == 0 or last):
+                    with sim.timers.phase("output"), _interrupt_deferred():
+                        sim.save_checkpoint(checkpoint, frame=frame, fps=fps)
+                        summary.checkpoints += 1
+        except KeyboardInterrupt as e:
+            summary.interrupted = True
+            summary.signal = getattr(e, "signum", signal.SIGINT)
+        except OSError as e:
+            failure = e
+        finally:
+            closing = self._close_outputs(writer, diag_writer, summary)
+            failure = failure or closing
+            summary.removed = sim.removed_count
+            summary.steps = sim.step_count - steps_start
+            summary.simulated_time = sim.time
+            summary.wall_seconds = _time.perf_counter() - wall0
+            summary.mean_pressure_iterations = total_p / max(summary.steps, 1)
+            summary.mean_divergence_iterations = total_d / max(summary.steps, 1)
+            summary.phase_seconds = dict(sim.timers.seconds)
+        if failure is not None:
+            raise _output_error(failure, output, summary.frames) from None
+        return summary
+
+    def _open_outputs(self, output, fps: float, ascii, diagnostics, summary: RunSummary):
+        """(UsdWriter, DiagnosticsWriter) for `output`, either None; the CSV is created first (it fails
+        fast on a directory in the way); a failure removes whatever was created and raises OutputError."""
+        if output is None:
+            return None, None
+        from .io.usd import UsdWriter
+
+        sim = self.sim
+        want_diag = sim.scene.output.diagnostics if diagnostics is None else diagnostics
+        diag_path = diagnostics_path(output)
+        writer = diag_writer = None
+        try:
+            if want_diag:
+                diag_writer = DiagnosticsWriter(diag_path)
+                summary.diagnostics_path = str(diag_path)
+            writer = UsdWriter(output, fps=fps, dimension=sim.model.dimension, fluid_name=sim.scene.fluid.name,
+                               particle_radius=sim.model.particle_radius, ascii=ascii,
+                               metadata={"warpsph:surface": dict(sim.scene.output.surface)},
+                               color_by=sim.scene.output.color_by, color_max=sim.scene.output.color_max)
+            self._write_walls(writer)
+        except BaseException as e:
+            self._discard_outputs(writer, diag_writer, output)
+            if isinstance(e, OSError):
+                raise _output_error(e, output, 0) from None
+            raise
+        return writer, diag_writer
+
+    def _close_outputs(self, writer, diag_writer, summary: RunSummary) -> OSError | None:
+        """Close both files (a signal during the close is held, then ends the run as interrupted); a
+        run that wrote no frame removes them. Returns the OSError of a close that failed, else None."""
+        try:
+            with _interrupt_deferred():
+                if summary.frames == 0 and summary.output:
+                    self._discard_outputs(writer, diag_writer, summary.output)
+                    return
+                try:
+                    if writer is not None:
+                        writer.close()  # .usdc: the merge of the chunks; on failure the file reads them
+                finally:
+                    if diag_writer is not None:
+                        diag_writer.close()
+        except KeyboardInterrupt as e:
+            summary.interrupted = True
+            summary.signal = summary.signal or getattr(e, "signum", signal.SIGINT)
+        except OSError as e:  # e.g. no room for the merge: every frame stays readable through the clips
+            return e
+        return None
+
+    @staticmethod
+    def _discard_outputs(writer, diag_writer, output) -> None:
+        """Close and remove the files a run created (it wrote no frame)."""
+        if diag_writer is not None:
+            diag_writer.close()
+            _remove(diag_writer.path)
+        if writer is not None:
+            writer.discard()  # nothing to save: the file, its clips folder and the private files go
+            _remove(output)
+
+    def _write_walls(self, writer) -> None:
+        sim = self.sim
+        for g in sim.model.boundary_groups:
+            if g.mesh is not None:
+                writer.add_mesh_obstacle(g.name, g.mesh.vertices, g.mesh.faces, inside=g.inside)
+            else:
+                writer.add_box_wall(g.name, g.lo, g.hi, inside=g.inside, faces=g.faces, velocity=g.velocity)
+        if sim.scene.output.boundary_particles and sim.model.boundary_count:
+            writer.add_boundary_points("particles", sim.model.boundary_position.numpy(), 2.0 * sim.model.particle_radius)
+
+    def _write_usd_frame(self, writer, frame: int, f: dict) -> None:
+        sim = self.sim
+        for g in sim.model.boundary_groups:
+            if g.moving:
+                writer.set_obstacle_transform(g.name, frame, g.transform(sim.time))
+        primvars = {"density": f["density"], "pressure": f["pressure"], "vorticity": f["vorticity"],
+                    "vorticityMagnitude": np.linalg.norm(f["vorticity"], axis=1)}
+        for pf in sim._plugin_fields:
+            if pf.primvar is not None:
+                primvars[pf.primvar] = f[pf.name]
+        writer.write_frame(frame, positions=f["position"], velocities=f["velocity"], ids=f["id"], primvars=primvars)
+
+    def _emit_frame(self, frame: int, writer, diag_writer, summary: RunSummary) -> None:
+        sim = self.sim
+        with sim.timers.phase("output"), _interrupt_deferred():
+            d, f = sim.record_frame(frame)
+            summary.max_density_error = max(summary.max_density_error, d["max_density_error"])
+            if diag_writer is not None:
+                diag_writer.write(d)
+            if writer is not None:
+                try:
+                    self._write_usd_frame(writer, frame, f)
+                except OSError:
+                    if diag_writer is not None:
+                        diag_writer.drop_last()  # the CSV keeps one row per frame in the USD
+                    raise
+                summary.frames += 1
+        if d["max_density_error"] > sim.config.max_density_error_abort and sim.step_count > 0:
+            raise SimulationError(f"max density error {100 * d['max_density_error']:.1f} % exceeds "
+                                  f"simulation.max_density_error_abort = {100 * sim.config.max_density_error_abort:.1f} %; "
+                                  f"the run blew up (try a smaller dt_max or cfl)", step=sim.step_count, time=sim.time)
+
+
+def _remove(path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def _output_error(e: OSError, output, frames: int) -> OutputError:
+    """A one-line OutputError for an OSError of the writers: the file, 'output', the reason and what was kept."""
+    reason = e.strerror or str(e)
+    kept = f"; the {frames} frames written before it are kept" if frames else "; nothing was written"
+    csv_file = e.filename is not None and str(e.filename).endswith(".diagnostics.csv")
+    if e.filename is not None and str(e.filename).endswith(".checkpoint.npz"):
+        return OutputError(e.filename, "--checkpoint-every", f"cannot write: {reason}{kept}")
+    return OutputError(e.filename if csv_file else output, "output", f"cannot write: {reason}{kept}")
