@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import warpsph  # noqa: E402
 from validate_dam_break import A, G, T_PER_SECOND, compare, front_history  # noqa: E402
 from warpsph.data import read_reference  # noqa: E402
-from warpsph.sampling import surge_front  # noqa: E402
+from warpsph.probes import surge_front  # noqa: E402
 from warpsph.errors import WarpsphError  # noqa: E402
 
 SCENE = ROOT / "scenes" / "dam_break_2d.toml"

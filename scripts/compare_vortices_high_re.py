@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 import warpsph  # noqa: E402
 from warpsph.errors import WarpsphError  # noqa: E402
-from warpsph.sampling import interpolate  # noqa: E402
+from warpsph.probes import interpolate  # noqa: E402
 
 XSPH = "fluid.xsph=0.02"
 METHODS = {

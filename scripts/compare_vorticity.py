@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
 from warpsph.analytic import taylor_green_energy  # noqa: E402
-from warpsph.sampling import cavity_stream_function  # noqa: E402
+from warpsph.probes import cavity_stream_function  # noqa: E402
 
 METHODS = ("none", "confinement", "micropolar")
 # Method settings used for the comparison (SPlisHSPlasH-like magnitudes, docs/methods.md reference values).

@@ -44,7 +44,7 @@ except ImportError:  # pragma: no cover - optional extra
     sys.exit("stokes_operators.py needs scipy: python -m pip install -e \".[analysis]\"")
 
 import warpsph  # noqa: E402
-from warpsph.sampling import stream_function  # noqa: E402
+from warpsph.probes import stream_function  # noqa: E402
 from warpsph.sph import cubic_w_numpy, kernel_normalisation  # noqa: E402
 
 STOKES_PSI_MIN = -0.1000
@@ -144,7 +144,7 @@ def solve_stokes(c: dict, x: np.ndarray, operator: str, nu: float = 0.01):
 
 
 def psi_min(c: dict, x: np.ndarray, v: np.ndarray, rho: np.ndarray, grid: int = 101) -> float:
-    """Stream-function minimum / (U L) from first-order MLS u (`sampling.stream_function`), over the grid
+    """Stream-function minimum / (U L) from first-order MLS u (`probes.stream_function`), over the grid
     points farther than h from the walls (as scripts/validate_cavity.py)."""
     g, _, psi = stream_function(np.c_[x, np.zeros(len(x))], v[:, 0], mass=c["mass"], density=rho, h=c["h"], n=grid,
                                 order=1, lid_speed=c["lid"])

@@ -2,10 +2,10 @@
 """Lid-driven cavity at Re = 100 against Ghia, Ghia & Shin (1982).
 
 Runs scenes/lid_driven_cavity_2d.toml (unit square, lid 1 m/s, nu = 0.01) to --end-time, samples u on
-x = 0.5 and v on y = 0.5 by SPH interpolation (first-order MLS, warpsph.sampling.cavity_centerline_profiles;
+x = 0.5 and v on y = 0.5 by SPH interpolation (first-order MLS, warpsph.probes.cavity_centerline_profiles;
 the Shepard average is printed too), prints RMS and max error over Ghia's interior points
 (in units of the lid speed U = 1), the kinetic-energy change over the last second (steadiness) and
-the particles' velocity scatter about the local mean flow (warpsph.sampling.velocity_scatter:
+the particles' velocity scatter about the local mean flow (warpsph.probes.velocity_scatter:
 particle noise), and writes a plot (optional extra `plot`).
 
   python scripts/validate_cavity.py --end-time 20 --average 5 --plot cavity_re100.png   (the defaults: the README's bar)
@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
-from warpsph.sampling import GHIA_REYNOLDS, cavity_centerline_profiles, cavity_stream_function, velocity_scatter  # noqa: E402
+from warpsph.probes import GHIA_REYNOLDS, cavity_centerline_profiles, cavity_stream_function, velocity_scatter  # noqa: E402
 
 
 SAMPLE_EVERY = 0.1  # s between profile samples: the particle noise at a station decorrelates within 0.2 s (measured)

@@ -3,7 +3,7 @@
 
 Runs scenes/dam_break_2d.toml (column a = 0.25 m wide, H = 2a) at the chosen resolution and samples the
 front after every frame: the farthest x where the fluid is at least two particles high, plus r
-(warpsph.sampling.surge_front; a leading particle or a thin sheet does not count). The experiment's
+(warpsph.probes.surge_front; a leading particle or a thin sheet does not count). The experiment's
 clock starts before the gate is fully out of the way, so the data lag by a release delay: the script fits
 the time shift dT of the data against the simulated front (least squares of the relative error), then
 prints the relative error at each reference point with T <= --t-max, before and after the shift, and
@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 import warpsph  # noqa: E402
 from warpsph.data import read_reference  # noqa: E402
-from warpsph.sampling import fit_time_shift, surge_front  # noqa: E402
+from warpsph.probes import fit_time_shift, surge_front  # noqa: E402
 
 
 A, G = 0.25, 9.81  # column width a [m] of scenes/dam_break_2d.toml and gravity [m/s^2]

@@ -215,7 +215,7 @@ def test_interpolation_next_to_a_wall(order):
     (order 1) is exact for a linear field (float64: 1e-9); the Shepard average (order 0) is biased
     towards the interior (measured 0.68, 0.38, 0.05 r x slope at 0.5 r, r, 2 r) and exact where the
     particles lie symmetric about the point (y = 3 r, 5 r)."""
-    from warpsph.sampling import interpolate
+    from warpsph.probes import interpolate
 
     r = 0.01
     g = np.arange(r, 30 * r, 2 * r)
@@ -240,7 +240,7 @@ def test_velocity_scatter_is_zero_for_linear_flow_and_measures_added_noise():
     it is sqrt(2 (1 + sum_j c_j^2)) s >= sqrt(2) s, where c_j are the fit's weights (sum c_j = 1, about 12
     neighbours: sum c_j^2 ~ 0.1..0.3): inside [1.0, 1.25] sqrt(2) s over ~2000 particles (sampling error
     of the RMS ~ 1 %)."""
-    from warpsph.sampling import velocity_scatter
+    from warpsph.probes import velocity_scatter
 
     rng = np.random.default_rng(3)
     r = 0.01

@@ -2,7 +2,7 @@
 with both solvers staying finite and inside the container.
 
 2D (scenes/dam_break_2d.toml): a column a = 0.25 m wide, H = 2a high against the back wall x = 0.
-Front z: the farthest point where the fluid is at least 2 particles high, plus r (sampling.surge_front);
+Front z: the farthest point where the fluid is at least 2 particles high, plus r (probes.surge_front);
 T = t sqrt(2 g / a), Z = z / a. The simulated Z(T) is sampled after every step (full adaptive steps,
 Simulation.step()) and compared at every reference point with T <= 3 of both series
 (warpsph/data/martin_moyce_1952_front.csv, with its citation), at r = 0.005 m (1250 particles, a column of
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from warpsph.data import read_reference
-from warpsph.sampling import fit_time_shift, surge_front
+from warpsph.probes import fit_time_shift, surge_front
 from warpsph.scene import load_scene
 from warpsph.simulation import Simulation
 
@@ -77,7 +77,7 @@ def test_dam_break_2d_sane(front_2d):
 def test_dam_break_2d_front_matches_martin_moyce_after_the_release_delay(front_2d):
     """Martin & Moyce's clock starts while the gate is still being removed, so their front lags by a release
     delay dT. The front here is the farthest point where the fluid is at least 2 particles high
-    (sampling.surge_front). Fitting dT (least squares of the relative error over the points with T <= 3):
+    (probes.surge_front). Fitting dT (least squares of the relative error over the points with T <= 3):
     dT lies in [0, 0.25] and every point is within 5 % of the data after the shift. Measured at r = 0.005:
     dT = 0.153, errors -4.6 .. +3.5 %; without the shift +1.4 .. +15.6 %."""
     t_ref, z_ref = reference(T_MAX)

@@ -295,7 +295,7 @@ def test_box_wall_sampler_does_not_fill_the_volume():
     peak memory is a few times its result, not the volume (it took 6.7 GB for such a box before)."""
     import tracemalloc
 
-    from warpsph.boundary.sampling import box_wall_particles
+    from warpsph.boundary.lattice import box_wall_particles
 
     tracemalloc.start()
     p = box_wall_particles((0, 0, 0), (1, 1, 1), spacing=0.004, layers=1, inside=True, faces=("-x", "+x", "-y", "+y", "-z", "+z"),

@@ -66,7 +66,7 @@ def test_akinci_volumes_on_a_flat_mesh_wall_weigh_like_a_wall():
     (one layer at spacing 2r). Both are measured by the distance d* from the wall samples at which a
     resting fluid lattice half-space has rest density, rho(d*) = sum_j m W_ij + sum_b rho0 V_b W_ib = rho0:
     the two d* agree within 0.05 r (measured 2.194 r and 2.196 r)."""
-    from warpsph.boundary.sampling import wall_offset
+    from warpsph.boundary.lattice import wall_offset
     from warpsph.sph import cubic_w_numpy, lattice_kernel_sum
 
     r = 0.02

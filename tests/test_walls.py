@@ -5,7 +5,7 @@ import warp as wp
 
 import warpsph
 import warpsph.cli
-from warpsph.sampling import cavity_centerline_profiles
+from warpsph.probes import cavity_centerline_profiles
 
 U = 1.0
 

@@ -12,7 +12,7 @@ import warp as wp
 from .analytic import taylor_green_block_velocity
 
 from .boundary.motion import axis_angle_matrix, rotation_matrix, rotation_vector
-from .boundary.sampling import box_wall_count, box_wall_particles, fluid_block_count, fluid_block_particles
+from .boundary.lattice import box_wall_count, box_wall_particles, fluid_block_count, fluid_block_particles
 from .neighbors import any_within
 from .boundary.volumes import boundary_volumes
 from .sph import kernel_params, lattice_kernel_sum
