@@ -11,68 +11,15 @@ import warp as wp
 
 from .analytic import taylor_green_block_velocity
 
-from .boundary.motion import axis_angle_matrix, rotation_matrix, rotation_vector
+from .boundary.fill import inside_mesh_by
+from .boundary.motion import BoundaryGroup, obstacle_keyframes  # noqa: F401  (BoundaryGroup: warpsph.model.BoundaryGroup)
+from .boundary.motion_kernel import move_boundary_kernel  # noqa: F401
 from .boundary.lattice import box_wall_count, box_wall_particles, fluid_block_count, fluid_block_particles
 from .neighbors import any_within
 from .boundary.volumes import boundary_volumes
 from .sph import kernel_params, lattice_kernel_sum
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
-
-
-@dataclass
-class BoundaryGroup:
-    """The boundary particles of one wall: a slice [start, stop) of the model's boundary arrays."""
-
-    name: str
-    start: int
-    stop: int
-    lo: tuple
-    hi: tuple
-    inside: bool
-    faces: tuple
-    velocity: tuple
-    slip: str
-    mesh: object = None  # obstacles: the trimesh in world coordinates at t = 0 (written to USD as a Mesh)
-    linear_velocity: tuple = (0.0, 0.0, 0.0)
-    angular_velocity: tuple = (0.0, 0.0, 0.0)
-    pivot: tuple = (0.0, 0.0, 0.0)
-
-    keyframes: tuple = ()  # ((time [s], offset (3,) [m], rotation (3, 3)), ...) relative to the t = 0 pose
-
-    @property
-    def moving(self) -> bool:
-        return bool(self.keyframes) or any(self.linear_velocity) or any(self.angular_velocity)
-
-    def pose(self, t: float):
-        """Rigid motion at t [s] from the t = 0 pose: (R (3, 3), pivot position c(t) (3,), pivot velocity
-        v (3,), angular velocity omega (3,)), so x(t) = c(t) + R (x0 - c0) and xdot = v + omega x (x - c(t)).
-        Keyframes: offsets interpolated linearly and rotations by slerp between keys (constant v and
-        omega per segment), held before the first and after the last key."""
-        c0 = np.asarray(self.pivot, dtype=np.float64)
-        if not self.keyframes:
-            w = np.asarray(self.angular_velocity, dtype=np.float64)
-            v = np.asarray(self.linear_velocity, dtype=np.float64)
-            return rotation_matrix(w * t), c0 + v * t, v, w
-        keys = self.keyframes
-        if t <= keys[0][0]:
-            return keys[0][2], c0 + keys[0][1], np.zeros(3), np.zeros(3)
-        if t >= keys[-1][0]:
-            return keys[-1][2], c0 + keys[-1][1], np.zeros(3), np.zeros(3)
-        k = max(i for i in range(len(keys) - 1) if keys[i][0] <= t)
-        (t0, d0, R0), (t1, d1, R1) = keys[k], keys[k + 1]
-        span = t1 - t0
-        rel = rotation_vector(R1 @ R0.T)  # world-frame rotation from key k to key k + 1
-        s_ = (t - t0) / span
-        return rotation_matrix(rel * s_) @ R0, c0 + d0 + (d1 - d0) * s_, (d1 - d0) / span, rel / span
-
-    def transform(self, t: float) -> np.ndarray:
-        """4x4 rigid motion (column vectors) from the t = 0 pose to the pose at t [s]."""
-        R, c, _, _ = self.pose(t)
-        M = np.eye(4)
-        M[:3, :3] = R
-        M[:3, 3] = c - R @ np.asarray(self.pivot, dtype=np.float64)
-        return M
 
 
 @dataclass
@@ -178,24 +125,6 @@ class State:
                 tmp = scratch[arr.dtype] = wp.empty_like(arr)
             wp.launch(gather_kernel, dim=arr.shape[0], inputs=[arr, permutation], outputs=[tmp], device=self.device)
             wp.copy(arr, tmp)
-
-
-@wp.kernel
-def move_boundary_kernel(rest: wp.array(dtype=wp.vec3), motion: wp.array(dtype=int), pivot: wp.array(dtype=wp.vec3),
-                         state: wp.array(dtype=wp.vec3), position: wp.array(dtype=wp.vec3), velocity: wp.array(dtype=wp.vec3),
-                         motion_velocity: wp.array(dtype=wp.vec3), angular_velocity: wp.array(dtype=wp.vec3)):
-    """Rigid kinematic motion: x = c(t) + R (x0 - c0), velocity (and motion velocity) v + omega x (x - c(t)); state rows per
-    obstacle k: R rows at 6k..6k+2, then c(t), v, omega."""
-    b = wp.tid()
-    k = motion[b]
-    if k >= 0:
-        base = 6 * k
-        d = rest[b] - pivot[k]
-        x = state[base + 3] + wp.vec3(wp.dot(state[base], d), wp.dot(state[base + 1], d), wp.dot(state[base + 2], d))
-        position[b] = x
-        velocity[b] = state[base + 4] + wp.cross(state[base + 5], x - state[base + 3])
-        motion_velocity[b] = velocity[b]
-        angular_velocity[b] = state[base + 5]
 
 
 @wp.kernel
@@ -332,7 +261,7 @@ class ModelBuilder:
         for block in self.scene.fluid_blocks:
             p = fluid_block_particles(block.min, block.max, spacing=2 * sim.particle_radius, dimension=sim.dimension)
             if block.mesh is not None:
-                p = p[_inside_mesh_by(block.mesh, p, sim.particle_radius)]
+                p = p[inside_mesh_by(block.mesh, p, sim.particle_radius)]
             pos.append(p)
             v = np.tile(np.asarray(block.velocity, dtype=np.float64), (len(p), 1))
             if block.taylor_green:
@@ -419,7 +348,7 @@ class ModelBuilder:
             groups.append(BoundaryGroup(ob.name, start, start + len(p), tuple(lo), tuple(hi), ob.inside, (), (0.0, 0.0, 0.0),
                                         ob.slip, mesh=ob.mesh, linear_velocity=tuple(ob.linear_velocity),
                                         angular_velocity=tuple(ob.angular_velocity), pivot=tuple(ob.pivot),
-                                        keyframes=_keyframes(ob)))
+                                        keyframes=obstacle_keyframes(ob)))
             start += len(p)
         if not pos:
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), groups
@@ -470,23 +399,3 @@ class ModelBuilder:
         state.add_field("pressure", wp.zeros(n, dtype=float, device=dev))
         state.add_field("particle_id", wp.array(np.arange(n, dtype=np.int32), dtype=int, device=dev))
         return model, state
-
-
-def _inside_mesh_by(mesh, points: np.ndarray, margin: float) -> np.ndarray:
-    """Mask of points inside a closed mesh and farther than `margin` from its surface (the distance is
-    taken to surface samples at spacing margin / 2, whose covering radius is below 0.35 margin)."""
-    from .boundary import mesh as meshes
-
-    inside = meshes.points_inside(mesh, points)
-    surface, _ = meshes.cached_surface_samples(mesh, 0.5 * margin, layers=1, inward=True, seed=0)
-    return inside & ~any_within(points, surface, margin)
-
-
-def _keyframes(ob) -> tuple:
-    """An obstacle's keyframes as (time, offset, rotation matrix) relative to its t = 0 pose."""
-    out = []
-    for key in getattr(ob, "keyframes", ()) or ():
-        rot = axis_angle_matrix(key["rotate_axis"], key["rotate_angle"])
-        out.append((float(key["time"]), np.asarray(key["translate"], dtype=np.float64), rot))
-    return tuple(out)
-

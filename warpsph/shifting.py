@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .forces.viscosity import WallVelocities
+from .boundary.wall_velocity import WallVelocities
 from .parallel import launch_particles
 from .sph import SPHContext, as_dt_array, corrected_velocity_gradient
 

@@ -1,5 +1,9 @@
-"""Rigid-motion helpers shared by the scene validator and the model (host-side numpy, no trimesh)."""
+"""Rigid boundary motion on the host (numpy, no Warp, no trimesh): rotation helpers shared by the scene
+validator and the model, `BoundaryGroup` (one wall's particles, its pose and transform at time t) and
+obstacle keyframes. The kernel that moves the particles: `boundary/motion_kernel.py`."""
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,3 +43,67 @@ def axis_angle_matrix(axis, angle_deg: float) -> np.ndarray:
     if angle_deg == 0:
         return np.eye(3)
     return rotation_matrix(axis / np.linalg.norm(axis) * np.radians(angle_deg))
+
+
+def obstacle_keyframes(ob) -> tuple:
+    """An obstacle's keyframes as (time, offset, rotation matrix) relative to its t = 0 pose."""
+    out = []
+    for key in getattr(ob, "keyframes", ()) or ():
+        rot = axis_angle_matrix(key["rotate_axis"], key["rotate_angle"])
+        out.append((float(key["time"]), np.asarray(key["translate"], dtype=np.float64), rot))
+    return tuple(out)
+
+
+@dataclass
+class BoundaryGroup:
+    """The boundary particles of one wall: a slice [start, stop) of the model's boundary arrays."""
+
+    name: str
+    start: int
+    stop: int
+    lo: tuple
+    hi: tuple
+    inside: bool
+    faces: tuple
+    velocity: tuple
+    slip: str
+    mesh: object = None  # obstacles: the trimesh in world coordinates at t = 0 (written to USD as a Mesh)
+    linear_velocity: tuple = (0.0, 0.0, 0.0)
+    angular_velocity: tuple = (0.0, 0.0, 0.0)
+    pivot: tuple = (0.0, 0.0, 0.0)
+
+    keyframes: tuple = ()  # ((time [s], offset (3,) [m], rotation (3, 3)), ...) relative to the t = 0 pose
+
+    @property
+    def moving(self) -> bool:
+        return bool(self.keyframes) or any(self.linear_velocity) or any(self.angular_velocity)
+
+    def pose(self, t: float):
+        """Rigid motion at t [s] from the t = 0 pose: (R (3, 3), pivot position c(t) (3,), pivot velocity
+        v (3,), angular velocity omega (3,)), so x(t) = c(t) + R (x0 - c0) and xdot = v + omega x (x - c(t)).
+        Keyframes: offsets interpolated linearly and rotations by slerp between keys (constant v and
+        omega per segment), held before the first and after the last key."""
+        c0 = np.asarray(self.pivot, dtype=np.float64)
+        if not self.keyframes:
+            w = np.asarray(self.angular_velocity, dtype=np.float64)
+            v = np.asarray(self.linear_velocity, dtype=np.float64)
+            return rotation_matrix(w * t), c0 + v * t, v, w
+        keys = self.keyframes
+        if t <= keys[0][0]:
+            return keys[0][2], c0 + keys[0][1], np.zeros(3), np.zeros(3)
+        if t >= keys[-1][0]:
+            return keys[-1][2], c0 + keys[-1][1], np.zeros(3), np.zeros(3)
+        k = max(i for i in range(len(keys) - 1) if keys[i][0] <= t)
+        (t0, d0, R0), (t1, d1, R1) = keys[k], keys[k + 1]
+        span = t1 - t0
+        rel = rotation_vector(R1 @ R0.T)  # world-frame rotation from key k to key k + 1
+        s_ = (t - t0) / span
+        return rotation_matrix(rel * s_) @ R0, c0 + d0 + (d1 - d0) * s_, (d1 - d0) / span, rel / span
+
+    def transform(self, t: float) -> np.ndarray:
+        """4x4 rigid motion (column vectors) from the t = 0 pose to the pose at t [s]."""
+        R, c, _, _ = self.pose(t)
+        M = np.eye(4)
+        M[:3, :3] = R
+        M[:3, 3] = c - R @ np.asarray(self.pivot, dtype=np.float64)
+        return M
