@@ -23,9 +23,11 @@ sys.path.insert(0, str(ROOT))
 import warp as wp  # noqa: E402
 
 MODULES = ["warpsph.sph", "warpsph.neighbors", "warpsph.model", "warpsph.solvers.common", "warpsph.solvers.dfsph",
-           "warpsph.solvers.wcsph", "warpsph.forces.viscosity", "warpsph.forces.viscosity_standard",
-           "warpsph.forces.viscosity_consistent", "warpsph.forces.confinement", "warpsph.forces.micropolar",
-           "warpsph.shifting", "warpsph.boundary.volumes"]
+           "warpsph.solvers.wcsph", "warpsph.forces.viscosity_standard", "warpsph.forces.viscosity_consistent",
+           "warpsph.forces.confinement", "warpsph.forces.micropolar", "warpsph.shifting", "warpsph.boundary.volumes",
+           "warpsph.boundary.motion_kernel", "warpsph.boundary.wall_velocity"]
+"""Every module that defines Warp kernels (forces/viscosity.py defines none: its wall velocities live in
+boundary/wall_velocity.py)."""
 
 
 def main() -> int:

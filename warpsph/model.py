@@ -12,11 +12,11 @@ import warp as wp
 from .analytic import taylor_green_block_velocity
 
 from .boundary.fill import inside_mesh_by
-from .boundary.motion import BoundaryGroup, obstacle_keyframes  # noqa: F401  (BoundaryGroup: warpsph.model.BoundaryGroup)
-from .boundary.motion_kernel import move_boundary_kernel  # noqa: F401
 from .boundary.lattice import box_wall_count, box_wall_particles, fluid_block_count, fluid_block_particles
-from .neighbors import any_within
+from .boundary.motion import BoundaryGroup, obstacle_keyframes
+from .boundary.motion_kernel import move_boundary_kernel
 from .boundary.volumes import boundary_volumes
+from .neighbors import any_within
 from .sph import kernel_params, lattice_kernel_sum
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
