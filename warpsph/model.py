@@ -11,7 +11,7 @@ import warp as wp
 
 from .analytic import taylor_green_block_velocity
 
-from .boundary.fill import inside_mesh_by
+from .boundary.fill import inside_mesh_by, outside_obstacles
 from .boundary.lattice import box_wall_count, box_wall_particles, fluid_block_count, fluid_block_particles
 from .boundary.motion import BoundaryGroup, obstacle_keyframes
 from .boundary.motion_kernel import move_boundary_kernel
@@ -291,24 +291,8 @@ class ModelBuilder:
 
     def _outside_obstacles(self, points: np.ndarray) -> np.ndarray:
         """Mask of fluid lattice points that obstacles leave free (see `fluid_positions`)."""
-        from .boundary import mesh as meshes
-        from .errors import SceneError
-
-        r = self.scene.simulation.particle_radius
-        # a fluid particle rests about 2.2 r from Akinci-weighted boundary samples (the lattice walls' rest
-        # distance, `wall_offset`); one spacing r from them it would start 50 % compressed, so lattice
-        # points closer than 2r to the samples are left out
-        margin = 2.0 * r
-        keep = np.ones(len(points), dtype=bool)
-        for i, (ob, samples) in enumerate(zip(self.scene.obstacles, self._obstacle_samples())):
-            if ob.mesh.is_watertight:
-                inside = meshes.points_inside(ob.mesh, points)
-                keep &= inside if ob.inside else ~inside
-            keep &= ~any_within(points, samples, margin)
-            if not keep.any():
-                raise SceneError(self.scene.path, f"obstacles[{i}]", f"obstacle {ob.name!r} swallows the whole fluid: "
-                                 f"no fluid particle is left outside it")
-        return keep
+        return outside_obstacles(points, self.scene.obstacles, self._obstacle_samples(),
+                                 self.scene.simulation.particle_radius, self.scene.path)
 
     def _obstacle_samples(self) -> list:
         """Boundary samples [m] (k, 3) of every obstacle, computed once (deterministic, seeded)."""
