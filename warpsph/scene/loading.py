@@ -13,7 +13,6 @@ from ..boundary.motion import PRIMITIVES
 from ..errors import SceneError
 from ..forces import VORTICITY_METHODS
 from ..solvers import SOLVERS
-from ..solvers.dfsph import TENSION_RELAXATION
 from .overrides import apply_overrides
 from .schema import (AXES, DOMAIN, FACES, FLUID_BLOCK, KEYFRAME, MATERIAL, OBSTACLE, OUTPUT, PLACED_MESH,
                      PLACED_OPTIONAL, RESERVED_PRIMS, SECTIONS, SIMULATION, SOLVER, SURFACE, WALL, DomainConfig,
@@ -108,11 +107,8 @@ def _parse_solver(ctx, raw: dict) -> SolverConfig:
         for p in params:
             if p.name in raw:
                 _check_value(ctx, p, raw[p.name], f"solver.{p.name}")
-    if "min_iterations" in raw and "max_iterations" in raw and options["min_iterations"] > options["max_iterations"]:
-        ctx.fail("solver.min_iterations", f"must be <= max_iterations ({options['max_iterations']}), "
-                                          f"got {options['min_iterations']}")
-    if options.get("tension") and "relaxation" not in raw:
-        options["relaxation"] = TENSION_RELAXATION  # the documented default with tension (dfsph.py)
+    # the solver's own cross-option checks and dependent defaults (solvers/*.py finish_options)
+    options = SOLVERS[name].finish_options(options, set(raw), lambda key, reason: ctx.fail(f"solver.{key}", reason))
     return SolverConfig(name, options)
 
 

@@ -57,6 +57,13 @@ class SolverBase:
     name = "base"
     PARAMETERS = ()
 
+    @classmethod
+    def finish_options(cls, options: dict, given: set, fail) -> dict:
+        """The solver's own checks across its options and the defaults that depend on other options, after
+        each option was read and range-checked from PARAMETERS. given: the keys the scene set;
+        fail(key, reason) reports a scene error (one line). Returns the options."""
+        return options
+
     def __init__(self, model, state, *, options: dict, forces, config, timers, shifting=None, graph: str = "off"):
         self.model = model
         self.shifting = shifting  # a `shifting.ParticleShifting` or None

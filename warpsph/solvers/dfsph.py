@@ -253,6 +253,15 @@ class SolverDFSPH(SolverBase):
     name = "dfsph"
     PARAMETERS = PARAMETERS
 
+    @classmethod
+    def finish_options(cls, options: dict, given: set, fail) -> dict:
+        """min_iterations <= max_iterations; relaxation defaults to TENSION_RELAXATION with tension."""
+        if {"min_iterations", "max_iterations"} <= given and options["min_iterations"] > options["max_iterations"]:
+            fail("min_iterations", f"must be <= max_iterations ({options['max_iterations']}), got {options['min_iterations']}")
+        if options.get("tension") and "relaxation" not in given:
+            options["relaxation"] = TENSION_RELAXATION  # the documented default with tension
+        return options
+
     def __init__(self, model, state, **kwargs):
         super().__init__(model, state, **kwargs)
         n, dev = model.fluid_count, model.device
