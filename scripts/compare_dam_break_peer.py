@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import warpsph  # noqa: E402
 from validate_dam_break import A, G, T_PER_SECOND, compare, front_history  # noqa: E402
 from warpsph.data import read_reference  # noqa: E402
-from warpsph.probes import surge_front  # noqa: E402
+from warpsph.probes import fit_time_shift, surge_front  # noqa: E402
 from warpsph.errors import WarpsphError  # noqa: E402
 
 SCENE = ROOT / "scenes" / "dam_break_2d.toml"
@@ -144,7 +144,7 @@ def main() -> int:
     ap.add_argument("--radius", type=float, default=0.005, help="warpsph particle radius [m]")
     ap.add_argument("--peer-radius", type=float, nargs="+", default=[0.005, 0.0025, 0.00125],
                     help="SPlisHSPlasH radii [m]; it needs r <= 0.0025 to converge on this column")
-    ap.add_argument("--t-max", type=float, default=2.5, help="largest non-dimensional time T compared")
+    ap.add_argument("--t-max", type=float, default=3.0, help="largest non-dimensional time T compared")
     ap.add_argument("--plot", help="write a PNG of every Z(T) against the reference (matplotlib, extra `plot`)")
     a = ap.parse_args()
     if a.radius <= 0 or a.t_max <= 0 or any(r <= 0 for r in a.peer_radius):
@@ -170,8 +170,10 @@ def main() -> int:
     for i, (t, z) in enumerate(zip(t_ref, z_ref)):
         cells = "  ".join(f"{c[2][i]:8.3f} ({100 * c[3][i]:+5.1f} %)".rjust(22) for _, c in columns)
         print(f"  {t:5.3f}  {z:5.3f}  {cells}")
-    for name, c in columns:
-        print(f"{name}: error {100 * c[3].min():+.1f} .. {100 * c[3].max():+.1f} % over {len(t_ref)} points with T <= {a.t_max}")
+    for (name, c), (_, T, Z) in zip(columns, curves):
+        shift, shifted = fit_time_shift(T, Z, t_ref, z_ref)
+        print(f"{name}: error {100 * c[3].min():+.1f} .. {100 * c[3].max():+.1f} % over {len(t_ref)} points with T <= {a.t_max}; "
+              f"fitted release delay dT = {shift:.3f}, after it {100 * shifted.min():+.1f} .. {100 * shifted.max():+.1f} %")
     if a.plot:
         plot(curves, a.t_max, a.plot)
         print(f"wrote {a.plot}")
