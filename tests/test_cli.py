@@ -19,25 +19,7 @@ from warpsph.io.usd import read_frames
 
 ROOT = Path(__file__).resolve().parents[1]
 
-GOOD = """
-[simulation]
-dimension = 2
-particle_radius = 0.02
-end_time = 0.1
-fps = 20
-
-[fluid]
-viscosity = 0.001
-
-[[fluid_blocks]]
-min = [0.0, 0.0]
-max = [0.2, 0.2]
-
-[[walls]]
-name = "Tank"
-min = [0.0, 0.0]
-max = [0.4, 0.4]
-"""
+GOOD = (Path(__file__).parent / "data" / "tiny_2d.toml").read_text()  # the shared tiny scene
 
 # the one native (C) warning Warp prints on machines without a CUDA driver; not warpsph's output
 NATIVE_WARNING = "Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"

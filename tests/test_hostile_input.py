@@ -7,30 +7,13 @@ and no file left behind in the run's folder.
 import os
 import subprocess
 import textwrap
+from pathlib import Path
 
 import pytest
 
 from warpsph.cli import main
 
-GOOD = textwrap.dedent("""
-    [simulation]
-    dimension = 2
-    particle_radius = 0.02
-    end_time = 0.05
-    fps = 20
-
-    [fluid]
-    viscosity = 0.001
-
-    [[fluid_blocks]]
-    min = [0.0, 0.0]
-    max = [0.2, 0.2]
-
-    [[walls]]
-    name = "Tank"
-    min = [0.0, 0.0]
-    max = [0.4, 0.4]
-""")
+GOOD = (Path(__file__).parent / "data" / "tiny_2d.toml").read_text().replace("end_time = 0.1", "end_time = 0.05")
 
 GOOD_3D = textwrap.dedent("""
     [simulation]

@@ -20,25 +20,7 @@ from warpsph.io import usd_publish
 from warpsph.io.usd import read_frames
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = """
-[simulation]
-dimension = 2
-particle_radius = 0.02
-end_time = 0.1
-fps = 20
-
-[fluid]
-viscosity = 0.001
-
-[[fluid_blocks]]
-min = [0.0, 0.0]
-max = [0.2, 0.2]
-
-[[walls]]
-name = "Tank"
-min = [0.0, 0.0]
-max = [0.4, 0.4]
-"""
+TINY = (Path(__file__).parent / "data" / "tiny_2d.toml").read_text()  # the shared tiny scene
 
 
 def rows(path):

@@ -132,7 +132,7 @@ class Simulation:
         values = {name: arr.numpy()[keep] for name, arr in self.state.fields.items()}
         dtypes = {name: arr.dtype for name, arr in self.state.fields.items()}
         dt, history = self.solver.dt, self.solver.solve_history()
-        counters = {k: getattr(self.solver, k) for k in ("graph_captures", "graph_overflows", "graph_replays")}
+        old_graph = self.solver.step_graph
         self.model.fluid_count = len(keep)
         self.state = State(self.device)
         for name in ("position", "velocity", "density", "pressure", "particle_id"):
@@ -142,8 +142,7 @@ class Simulation:
             if name in values:
                 arr.assign(wp.array(values[name], dtype=dtypes[name], device=self.device))
         self.solver.restore_history(dt, history)
-        for k, v in counters.items():  # the run's totals, across rebuilds
-            setattr(self.solver, k, v)
+        self.solver.step_graph.carry_counters(old_graph)  # the run's totals, across rebuilds
         self._edits += 1
 
     # --- stepping -----------------------------------------------------------------------------

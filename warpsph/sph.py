@@ -211,27 +211,6 @@ def gradient_correction_kernel(first: int, ctx: SPHContext, density: wp.array(dt
     correction[i] = gradient_correction(ctx, i, density)
 
 
-@wp.kernel
-def corrected_pair_gradient_kernel(first: int, ctx: SPHContext, correction: wp.array(dtype=wp.mat33),
-                                   fluid_grad: wp.array(dtype=wp.vec3), boundary_grad: wp.array(dtype=wp.vec3)):
-    """Pair gradients of the corrected projection: (L_i + L_j) / 2 gradW_ij for fluid pairs (the same
-    matrix for i -> j and j -> i, so a pair's pressure forces stay equal and opposite) and L_i gradW_ib
-    for boundary pairs [1/m^(d+1)]."""
-    i = first + wp.tid()
-    li = correction[i]
-    n = ctx.fluid_offsets[i]
-    n_end = ctx.fluid_offsets[i + 1]
-    while n < n_end:
-        j = ctx.fluid_indices[n]
-        fluid_grad[n] = 0.5 * ((li + correction[j]) * ctx.fluid_grad[n])
-        n += 1
-    n = ctx.boundary_offsets[i]
-    n_end = ctx.boundary_offsets[i + 1]
-    while n < n_end:
-        boundary_grad[n] = li * ctx.boundary_grad[n]
-        n += 1
-
-
 @wp.func
 def density_rate_at(ctx: SPHContext, i: int, v: wp.array(dtype=wp.vec3), wall_motion: float) -> float:
     """sum_j m_j v_ij . gradW_ij + sum_b psi_b (v_i - wall_motion dx_b/dt) . gradW_ib [kg/m^3/s]

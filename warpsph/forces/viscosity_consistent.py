@@ -32,7 +32,8 @@ def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dt
                                      xsph: wp.float64, dt: wp.array(dtype=wp.float64), accel: wp.array(dtype=wp.vec3)):
     """a_i += nu (2 d / sum_j w_ij |x_ij|^2) sum_j w_ij (v_j - v_i - G_i x_ji)   (`laplacian_weight`;
     walls at their viscous velocity)
-    a_i += (c / dt) sum_j V_j (v_j - v_i) W_ij                                  (XSPH as a rate, fluid only)."""
+    a_i += (c / dt) sum_j V_ij (v_j - v_i) W_ij                                 (XSPH as a rate, fluid only;
+    V_ij = 2 m / (rho_i + rho_j) as in the standard operator, so XSPH conserves momentum here too)."""
     i = first + wp.tid()
     xsph_rate = float(xsph / dt[0])
     vi = v[i]

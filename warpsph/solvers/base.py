@@ -111,27 +111,16 @@ class SolverBase:
         """How many times the step was captured (a new capture when arrays move)."""
         return self.step_graph.captures
 
-    @graph_captures.setter
-    def graph_captures(self, value: int) -> None:  # (carried over when the solver is rebuilt: Simulation.remove_outside)
-        self.step_graph.captures = int(value)
-
     @property
     def graph_overflows(self) -> int:
         """Captured steps skipped and redone eagerly because a neighbour list overflowed."""
         return self.step_graph.overflows
-
-    @graph_overflows.setter
-    def graph_overflows(self, value: int) -> None:  # (carried over when the solver is rebuilt: Simulation.remove_outside)
-        self.step_graph.overflows = int(value)
 
     @property
     def graph_replays(self) -> int:
         """Steps done by replaying the graph (an overflowed replay, redone eagerly, not counted)."""
         return self.step_graph.replays
 
-    @graph_replays.setter
-    def graph_replays(self, value: int) -> None:  # (carried over when the solver is rebuilt: Simulation.remove_outside)
-        self.step_graph.replays = int(value)
 
     @property
     def _capturing(self) -> bool:

@@ -26,8 +26,7 @@ import warp as wp
 
 from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles, particle_ranges, slot_sum
 from ..params import Param
-from ..sph import (SPHContext, corrected_pair_gradient_kernel, cubic_w, density_rate, displacement_density_rate,
-                   gradient_correction_kernel, step_dt)
+from ..sph import SPHContext, cubic_w, density_rate, displacement_density_rate, gradient_correction_kernel, step_dt
 from .base import SolverBase
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -94,6 +93,40 @@ def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: 
         wp.atomic_add(excess_sum, 0, rho - ctx.rest_density)
     factor[i] = f
     neighbor_count[i] = (ctx.fluid_offsets[i + 1] - ctx.fluid_offsets[i]) + (ctx.boundary_offsets[i + 1] - ctx.boundary_offsets[i])
+
+
+@wp.kernel
+def dfsph_corrected_gradient_factor_kernel(first: int, ctx: SPHContext, correction: wp.array(dtype=wp.mat33),
+                                           fluid_grad: wp.array(dtype=wp.vec3), boundary_grad: wp.array(dtype=wp.vec3),
+                                           factor: wp.array(dtype=float)):
+    """The corrected pair gradients g_ij = (L_i + L_j) / 2 gradW_ij (the same matrix for i -> j and j -> i, so
+    a pair's pressure forces stay equal and opposite), g_ib = L_i gradW_ib [1/m^(d+1)], and in the same pass
+    the DFSPH factor of those gradients (as `dfsph_density_factor_kernel`)."""
+    i = first + wp.tid()
+    li = correction[i]
+    sum_grad = wp.vec3(0.0)
+    sum_sq = float(0.0)
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
+        g = 0.5 * ((li + correction[ctx.fluid_indices[n]]) * ctx.fluid_grad[n])
+        fluid_grad[n] = g
+        mg = ctx.mass * g
+        sum_grad += mg
+        sum_sq += wp.dot(mg, mg)
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
+        g = li * ctx.boundary_grad[n]
+        boundary_grad[n] = g
+        sum_grad += ctx.boundary_psi[ctx.boundary_indices[n]] * g
+        n += 1
+    denom = wp.dot(sum_grad, sum_grad) + sum_sq
+    f = float(0.0)
+    if denom > 1.0e-9:
+        f = 1.0 / denom
+    factor[i] = f
 
 
 @wp.kernel
@@ -280,7 +313,6 @@ class SolverDFSPH(SolverBase):
         self.kappa_position = wp.zeros(n, dtype=float, device=dev)
         self.correction = wp.zeros(n, dtype=wp.mat33, device=dev)  # L_i (sph.gradient_correction)
         self.factor_corrected = wp.zeros(n, dtype=float, device=dev)
-        self.density_scratch = wp.zeros(n, dtype=float, device=dev)
         self.corrected_fluid_grad = None
         self.corrected_boundary_grad = None
         self.ctx_corrected = None
@@ -333,14 +365,14 @@ class SolverDFSPH(SolverBase):
         return residual, correct
 
     def _solve(self, state, kappa: wp.array, *, divergence: int, tolerance: float, warm: float, min_iterations: int,
-               slot: int | None = None, velocity=None, corrected: bool = False) -> None:
+               warm_power: int, slot: int | None = None, velocity=None, corrected: bool = False) -> None:
         """Jacobi iterations at this step's dt until the mean residual is below tolerance (`solve_check_kernel`
-        decides on the device; `wp.capture_while` loops); iterations and error land in `solves`."""
+        decides on the device; `wp.capture_while` loops); iterations and error land in `solves`. The warm start
+        scales the previous stiffness by warm min(1, (dt_last / dt)^warm_power) (`warm_scale_kernel`)."""
         opt, dev = self.options, self.model.device
         slot = int(divergence) if slot is None else slot
         if opt["warm_start"] and warm > 0.0 and self._solved[slot]:
-            power = {0: 2, 1: 1}.get(divergence, 0) if slot == divergence else 0  # a projection's pressure is kept whatever dt
-            wp.launch(warm_scale_kernel, dim=1, inputs=[self.dt_array, float(warm), slot, power], outputs=[self.last_dt, self.warm_scales], device=dev)
+            wp.launch(warm_scale_kernel, dim=1, inputs=[self.dt_array, float(warm), slot, int(warm_power)], outputs=[self.last_dt, self.warm_scales], device=dev)
             residual, correct = self._launches(state, kappa, divergence, warm=True, slot=slot, velocity=velocity, corrected=corrected)
             residual.set_param("warm", 1)  # (a cached record was left at 0 below)
             residual.launch()
@@ -373,7 +405,7 @@ class SolverDFSPH(SolverBase):
         wp.capture_while(self.more, iteration)
 
     def _corrected_context(self) -> SPHContext:
-        """An SPH context like `ctx` whose pair gradients are the corrected ones (`corrected_pair_gradient_kernel`),
+        """An SPH context like `ctx` whose pair gradients are the corrected ones (`dfsph_corrected_gradient_factor_kernel`),
         with pair arrays as large as the neighbour lists' (reallocated only in an eager step)."""
         ctx = self.ctx
         for name in ("fluid", "boundary"):
@@ -406,14 +438,12 @@ class SolverDFSPH(SolverBase):
                              [state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
             corrected = bool(opt["gradient_correction"])
             if corrected:
-                corrected_ctx = self._corrected_context()
+                self._corrected_context()
                 launch_particles(gradient_correction_kernel, n, [self.ctx, state.density], [self.correction], device=dev)
-                launch_particles(corrected_pair_gradient_kernel, n, [self.ctx, self.correction],
-                                 [self.corrected_fluid_grad, self.corrected_boundary_grad], device=dev)
-                launch_particles(dfsph_density_factor_kernel, n, [corrected_ctx, 0],
-                                 [self.density_scratch, self.factor_corrected, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
+                launch_particles(dfsph_corrected_gradient_factor_kernel, n, [self.ctx, self.correction],
+                                 [self.corrected_fluid_grad, self.corrected_boundary_grad, self.factor_corrected], device=dev)
             if opt["divergence_solve"]:  # at the previous step's dt
-                self._solve(state, state.kappa_divergence, divergence=1, tolerance=opt["max_divergence_error"], warm=0.5,
+                self._solve(state, state.kappa_divergence, divergence=1, tolerance=opt["max_divergence_error"], warm=0.5, warm_power=1,
                             min_iterations=opt["min_divergence_iterations"], corrected=corrected)
         accel = self.forces_phase(state)
         with t.phase("forces"):
@@ -422,13 +452,13 @@ class SolverDFSPH(SolverBase):
             if self.position_correction:
                 # the velocity: projected so that the predicted velocities keep the density sum (the pressure);
                 # the arrangement's density error: removed by a displacement w dt that is not kept as velocity
-                self._solve(state, state.kappa, divergence=1, tolerance=opt["max_divergence_error"], warm=1.0,
-                            min_iterations=opt["min_iterations"], slot=0, corrected=corrected)
+                self._solve(state, state.kappa, divergence=1, tolerance=opt["max_divergence_error"], warm=1.0, warm_power=0,
+                            min_iterations=opt["min_iterations"], slot=0, corrected=corrected)  # the pressure is kept whatever dt
                 self.displacement_rate.zero_()
-                self._solve(state, self.kappa_position, divergence=2, tolerance=opt["max_density_error"], warm=0.0,
+                self._solve(state, self.kappa_position, divergence=2, tolerance=opt["max_density_error"], warm=0.0, warm_power=0,
                             min_iterations=opt["min_iterations"], slot=2, velocity=self.displacement_rate)
             else:
-                self._solve(state, state.kappa, divergence=0, tolerance=opt["max_density_error"], warm=0.5,
+                self._solve(state, state.kappa, divergence=0, tolerance=opt["max_density_error"], warm=0.5, warm_power=2,
                             min_iterations=opt["min_iterations"], corrected=corrected)
             wp.launch(pressure_from_kappa_kernel, dim=n, inputs=[state.kappa, state.kappa_divergence, state.density], outputs=[state.pressure], device=dev)
         with t.phase("integrate"):

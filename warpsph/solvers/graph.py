@@ -59,6 +59,10 @@ class StepGraph:
         self.overflows = 0
         self.replays = 0
 
+    def carry_counters(self, other: "StepGraph") -> None:
+        """Continue the counters of `other` (the step graph of a solver this one replaces)."""
+        self.captures, self.overflows, self.replays = other.captures, other.overflows, other.replays
+
     def invalidate(self) -> None:
         """Forget the captured step (its launches took branches that no longer hold)."""
         self.graph = self.key = None

@@ -168,15 +168,21 @@ def run_local(wedge: Wedge, board, *, workers: int, device: str = "cpu") -> int:
                                    initargs=(stop, events, devices, counter))
     futures = {executor.submit(_local_task, v.task(str(wedge.scene_path.resolve()), device)): v.index for v in wedge.variants}
     pending = set(futures)
+
+    def finish_pending():
+        """Wait for the pending futures, reporting each as it ends (pending shrinks in place)."""
+        while pending:
+            done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            pending.difference_update(done)
+            drain()
+            for f in done:
+                board.finished(collect(f, futures[f]))
+
     signum = 0
     killed = False
     try:
         try:
-            while pending:
-                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                drain()
-                for f in done:
-                    board.finished(collect(f, futures[f]))
+            finish_pending()
         except KeyboardInterrupt as e:
             signum = getattr(e, "signum", signal.SIGINT)
             stop.set()  # the running variants stop after their current step
@@ -186,11 +192,7 @@ def run_local(wedge: Wedge, board, *, workers: int, device: str = "cpu") -> int:
                     pending.discard(f)
                     board.finished(collect(f, futures[f]))
             try:
-                while pending:
-                    done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                    drain()
-                    for f in done:
-                        board.finished(collect(f, futures[f]))
+                finish_pending()
             except KeyboardInterrupt:  # a second signal: end the workers now
                 killed = True
                 for index, pid in pids.items():
