@@ -463,10 +463,12 @@ def cmd_wedge(args) -> int:
     workers = (args.workers or wedges.default_workers(plan.variants, device)) if local else None
     if args.contact_sheet is not None:  # checked before anything runs
         sheet_path = Path(args.contact_sheet)
+        from .errors import OutputError
+
         if sheet_path.suffix.lower() != ".png":
-            raise _output_error(sheet_path, "--contact-sheet: the sheet must end in .png")
+            raise OutputError(sheet_path, "--contact-sheet", "the sheet must end in .png")
         if sheet_path.is_dir() or not sheet_path.parent.is_dir():
-            raise _output_error(sheet_path, "--contact-sheet: " + ("is a directory" if sheet_path.is_dir() else f"no folder {sheet_path.parent}"))
+            raise OutputError(sheet_path, "--contact-sheet", "is a directory" if sheet_path.is_dir() else f"no folder {sheet_path.parent}")
     client = None if local else wedges.connect(args.scheduler)
     try:
         wedges.reserve_wedge(plan)
