@@ -90,6 +90,27 @@ def test_the_captured_step_gives_the_eager_step(case):
         assert graph.solver.shifting.last_plan()[0] >= 2  # the device-side pass loop ran several passes
 
 
+@pytest.mark.skipif(DEVICE != "cpu", reason="the CPU's threads")
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_step_split_over_two_threads_gives_the_eager_step(case, monkeypatch):
+    """On the CPU a scene split over two threads captures one graph per thread (parallel.py: range k of
+    every particle launch, the other operations on thread 0, a spin barrier after each) and replays them
+    at once: 20 steps must give the eager two-range run bit for bit, with the same reports. Every scene
+    is split here, however small, so a device operation left out of `once` (run twice, or raced) or a
+    loop whose threads disagree (a hang) shows up."""
+    import warpsph.parallel as parallel
+
+    monkeypatch.setenv("WARPSPH_CPU_THREADS", "2")
+    monkeypatch.setattr(parallel, "MIN_PARALLEL_PARTICLES", 1)
+    eager, graph = make(case, "off"), make(case, "on")
+    assert parallel.split_threads(graph.model.fluid_count, "cpu") == 2
+    infos_eager, infos_graph = steps(eager, 20), steps(graph, 20)
+    assert_same_infos(infos_graph, infos_eager)
+    assert_same_state(eager, graph)
+    assert graph.solver.graph_captures >= 1 and graph.solver.graph_replays >= 10
+    assert all(len(g) == 2 for g in [graph.solver.step_graph.graph])
+
+
 def test_a_reallocated_neighbour_list_is_captured_again():
     """Neighbour lists that outgrow their stride are reallocated (new addresses): the captured step
     must notice (its fingerprint changes), run one eager step and capture again, and still give the
@@ -199,14 +220,14 @@ def test_a_blow_up_inside_a_captured_step_stops_the_run():
 
 @pytest.mark.skipif(DEVICE != "cpu", reason="the CPU's auto policy")
 def test_graph_modes(monkeypatch):
-    """auto on the CPU: on where the launches run as one range anyway, off where they are split over
-    several cores (a one-thread replay would be slower); an unknown mode is a one-line error."""
+    """auto on the CPU: on, whether the launches run as one range or are split over several cores (one
+    graph per thread); an unknown mode is a one-line error."""
     import warpsph.parallel as parallel
 
     assert make("micropolar", "auto").solver.graph_mode == "on"
     monkeypatch.setenv("WARPSPH_CPU_THREADS", "2")
     monkeypatch.setattr(parallel, "MIN_PARALLEL_PARTICLES", 1)
-    assert make("micropolar", "auto").solver.graph_mode == "off"
+    assert make("micropolar", "auto").solver.graph_mode == "on"
     monkeypatch.setenv("WARPSPH_CPU_THREADS", "1")
     assert make("micropolar", "auto").solver.graph_mode == "on"
     with pytest.raises(WarpsphError, match="--graph"):

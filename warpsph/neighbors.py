@@ -10,7 +10,7 @@ import numpy as np
 import warp as wp
 
 from . import warp_runtime
-from .parallel import REDUCTION_SLOTS, launch_particles
+from .parallel import REDUCTION_SLOTS, launch_particles, once, run_if
 from .sph import KernelParams, store_pair
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -253,14 +253,14 @@ class NeighborList:
         if query_needed is None:
             self._query(query, points)
         else:
-            wp.capture_if(query_needed, lambda: self._query(query, points))
-        wp.utils.array_scan(self.counts[:n], self.offsets[1:], inclusive=True)
-        wp.launch(neighbor_capacity_kernel, dim=1, inputs=[self.largest, self.offsets, n, self.stride, self.indices.shape[0], int(slot)],
+            run_if(query_needed, lambda: self._query(query, points))
+        once(wp.utils.array_scan, self.counts[:n], self.offsets[1:], inclusive=True)
+        once(wp.launch, neighbor_capacity_kernel, dim=1, inputs=[self.largest, self.offsets, n, self.stride, self.indices.shape[0], int(slot)],
                   outputs=[ok, overflow], device=self.device)
 
     def _query(self, query: wp.array, points: wp.array) -> None:
         """counts, scratch (up to the stride) and `largest` from one grid query per query point."""
-        self.largest.zero_()
+        once(self.largest.zero_)
         launch_particles(query_neighbors, query.shape[0], [self.grid.id, query, points, self.lo, self.hi, self.period, self.h,
                                                            self.exclude_self, self.stride, self.near, self.near_dims],
                          [self.scratch, self.counts, self.largest], device=self.device, per_range=("largest",))

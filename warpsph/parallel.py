@@ -11,10 +11,18 @@ there the launch is one range.
 Waking a second thread costs a fixed fraction of a millisecond per launch, so small scenes lose by the
 split: scenes of fewer than `MIN_PARALLEL_PARTICLES` particles run in one range (the threshold and the
 measurements behind it: docs/performance.md).
+
+A captured step (solvers/graph.py) runs on every thread without a per-launch hand-off: it is captured
+once per thread (`split_capture(k, T)`), thread k's graph holding range k of every particle launch, the
+other device operations (`once`: reductions, scans, memsets, one-thread kernels) in thread 0's graph
+only, and a spin barrier (`barrier`) after each; `replay_split` replays the T graphs at once, one per
+thread. Both graphs take the same branches: every loop or branch condition is written before a barrier
+and read after it (`loop_while`, `run_if` put barriers around the bodies).
 """
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -22,6 +30,8 @@ from concurrent.futures import ThreadPoolExecutor
 import warp as wp
 
 from .errors import WarpsphError
+
+wp.set_module_options({"enable_backward": False})
 
 MIN_PARALLEL_PARTICLES = 8000  # below this a launch runs as one range (the hand-off costs more than it saves)
 REDUCTION_SLOTS = 16  # slots of a per-range reduction array (at most this many ranges)
@@ -70,6 +80,7 @@ if hasattr(os, "register_at_fork"):
 
 
 _serial = threading.local()
+_split: tuple[int, int] | None = None  # (k, T) while thread k's graph of a T-thread step is being captured
 
 
 @contextlib.contextmanager
@@ -118,6 +129,12 @@ class ParticleLaunch:
 
     def launch(self) -> None:
         commands = self.commands
+        if _split is not None:  # capturing thread k's graph: its range (thread 0 takes a launch of one range)
+            k = _split[0]
+            if k < len(commands) and (len(commands) > 1 or k == 0):
+                commands[k].launch()
+            barrier()
+            return
         if not commands:  # no particles
             return
         if len(commands) == 1:
@@ -168,7 +185,141 @@ def slot_sum(a: wp.array(dtype=float)) -> float:
 def launch_particles(kernel, n: int, inputs, outputs=(), *, device, per_range=()) -> None:
     """Launch `kernel(first, *inputs, *outputs)` once over particles [0, n), split as `ParticleLaunch`
     (one range: a plain launch, slot 0 of each reduction array taking it all)."""
-    if len(particle_ranges(int(n), device)) == 1:
+    if len(particle_ranges(int(n), device)) == 1 and _split is None:
         wp.launch(kernel, dim=int(n), inputs=[0, *inputs], outputs=list(outputs), device=device)
     else:
         ParticleLaunch(kernel, n, inputs, outputs, device=device, per_range=per_range).launch()
+
+
+# --- the step on every thread: split capture and replay ----------------------------------------------
+
+_BARRIER_SNIPPET = """
+    int* c = (int*)counter.data;
+    int gen = __atomic_load_n(c + 1, __ATOMIC_ACQUIRE);
+    if (__atomic_add_fetch(c, 1, __ATOMIC_ACQ_REL) == threads) {
+        __atomic_store_n(c, 0, __ATOMIC_RELAXED);
+        __atomic_store_n(c + 1, gen + 1, __ATOMIC_RELEASE);
+    } else {
+        long spins = 0;
+        while (__atomic_load_n(c + 1, __ATOMIC_ACQUIRE) == gen) {
+#if defined(__x86_64__) || defined(__i386__)
+            __builtin_ia32_pause();
+#endif
+            if (yield_fn != 0 && ++spins > 20000) { ((void (*)(void))yield_fn)(); }
+        }
+    }
+    return 0;
+"""
+
+
+@wp.func_native(_BARRIER_SNIPPET)
+def _barrier_wait(counter: wp.array(dtype=int), threads: int, yield_fn: wp.uint64) -> int:
+    """Wait until `threads` threads have arrived (counter: [arrived, generation]); spins, then yields the core
+    through `yield_fn` (the address of the C library's sched_yield, 0: spin only)."""
+    ...
+
+
+@wp.kernel
+def barrier_kernel(counter: wp.array(dtype=int), threads: int, yield_fn: wp.uint64):
+    """One thread of a split step waits here for the others (CPU only; launched with dim = 1)."""
+    _barrier_wait(counter, threads, yield_fn)
+
+
+def _sched_yield_address() -> int:
+    try:
+        return int(ctypes.cast(ctypes.CDLL(None).sched_yield, ctypes.c_void_p).value or 0)
+    except (OSError, AttributeError):  # no C library symbol (Windows): spin only
+        return 0
+
+
+_barrier_counters: dict = {}
+
+
+def _barrier_counter(device) -> wp.array:
+    key = str(wp.get_device(device))
+    if key not in _barrier_counters:
+        _barrier_counters[key] = wp.zeros(2, dtype=int, device=device)
+    return _barrier_counters[key]
+
+
+_yield_address = None
+
+
+def barrier(device="cpu") -> None:
+    """In a split capture: every thread waits here for the others (nothing otherwise)."""
+    if _split is None:
+        return
+    wp.launch(barrier_kernel, dim=1, inputs=[_barrier_counter(device), _split[1], wp.uint64(_yield_address)], device=device)
+
+
+def once(operation, *args, **kwargs):
+    """Run a device operation that is not split into particle ranges (a one-thread kernel, a memset, a copy, a
+    scan, a recorded `wp.Launch`): as is, or in a split capture on thread 0 only, then a barrier."""
+    if _split is None:
+        return operation(*args, **kwargs)
+    result = operation(*args, **kwargs) if _split[0] == 0 else None
+    barrier()
+    return result
+
+
+def loop_while(condition: wp.array, body) -> None:
+    """`wp.capture_while(condition, body)`; in a split capture with barriers before the body and after the loop,
+    so that no thread rewrites the condition while another still reads it."""
+    if _split is None:
+        wp.capture_while(condition, body)
+        return
+
+    def fenced_body():
+        barrier()
+        body()
+
+    wp.capture_while(condition, fenced_body)
+    barrier()
+
+
+def run_if(condition: wp.array, body) -> None:
+    """`wp.capture_if(condition, body)`, fenced like `loop_while` in a split capture."""
+    if _split is None:
+        wp.capture_if(condition, body)
+        return
+
+    def fenced_body():
+        barrier()
+        body()
+
+    wp.capture_if(condition, fenced_body)
+    barrier()
+
+
+def split_threads(n: int, device) -> int:
+    """How many graphs a captured step of n particles is split into: the particle ranges of a launch
+    (1 on CUDA and for small scenes)."""
+    return len(particle_ranges(int(n), device))
+
+
+@contextlib.contextmanager
+def split_capture(k: int, threads: int):
+    """Within the block (one `wp.ScopedCapture`) the launches record thread k's part of a `threads`-thread step."""
+    global _split, _yield_address
+    if _split is not None:
+        raise RuntimeError("split captures do not nest")
+    if _yield_address is None:
+        _yield_address = _sched_yield_address()
+    _barrier_counter("cpu")  # allocated before the capture (an array made during a capture belongs to that graph)
+    _split = (int(k), int(threads))
+    try:
+        yield
+    finally:
+        _split = None
+
+
+def replay_split(graphs) -> None:
+    """Replay the graphs of a split step at once, graph k on thread k (graph 0 on the calling thread)."""
+    if len(graphs) == 1:
+        wp.capture_launch(graphs[0])
+        return
+    _barrier_counter("cpu").zero_()  # (a replay starts with no thread waiting)
+    pending = [_executor(len(graphs) - 1).submit(wp.capture_launch, g) for g in graphs[1:]]
+    wp.capture_launch(graphs[0])
+    for f in pending:
+        f.result()

@@ -43,7 +43,7 @@ from __future__ import annotations
 import warp as wp
 
 from .boundary.wall_velocity import WallVelocities
-from .parallel import launch_particles
+from .parallel import launch_particles, loop_while, once
 from .sph import SPHContext, as_dt_array, corrected_velocity_gradient
 
 wp.set_module_options({"enable_backward": False})
@@ -154,7 +154,7 @@ class ParticleShifting:
         self._walls.reserve(m)  # outside the pass loop: a loop body captured on CUDA may not allocate
         dt_array = view.dt_array if dt is None else as_dt_array(dt, dev)
         h = m.support_radius
-        wp.launch(shift_plan_kernel, dim=1, inputs=[view.stats, -1.0 if max_speed is None else float(max_speed), dt_array, self.strength, h, MAX_STEP_FACTOR * h * h, MAX_PASSES, 0.1 * m.spacing],
+        once(wp.launch, shift_plan_kernel, dim=1, inputs=[view.stats, -1.0 if max_speed is None else float(max_speed), dt_array, self.strength, h, MAX_STEP_FACTOR * h * h, MAX_PASSES, 0.1 * m.spacing],
                   outputs=[self.plan, self._passes_done, self._more], device=dev)
 
         def one_pass():
@@ -163,12 +163,12 @@ class ParticleShifting:
             launch_particles(shift_kernel, m.fluid_count,
                              [view.ctx, state.velocity, state.density, walls, self.plan, self.surface_threshold, self.compression_threshold],
                              [self._shift, self._velocity], device=dev)
-            wp.launch(apply_shift_kernel, dim=m.fluid_count, inputs=[self._shift, self._velocity],
+            once(wp.launch, apply_shift_kernel, dim=m.fluid_count, inputs=[self._shift, self._velocity],
                       outputs=[state.position, state.velocity], device=dev)
-            wp.launch(next_pass_kernel, dim=1, inputs=[self.plan], outputs=[self._passes_done, self._more], device=dev)
+            once(wp.launch, next_pass_kernel, dim=1, inputs=[self.plan], outputs=[self._passes_done, self._more], device=dev)
             view.refresh_pairs(state, gate=self._more)  # pair data and density at the shifted positions, for the next pass
 
-        wp.capture_while(self._more, one_pass)
+        loop_while(self._more, one_pass)
 
     def last_plan(self) -> tuple[int, float]:
         """(passes, factor per pass [m^2]) of the last `apply` ((0, 0.0) before the first; a host read, for

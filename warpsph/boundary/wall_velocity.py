@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import warp as wp
 
+from ..parallel import once
 from ..sph import SPHContext
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -64,10 +65,10 @@ class WallVelocities:
         m = view.model
         self.reserve(m)
         if m.boundary_count:
-            self._weighted.zero_()
-            self._weight.zero_()
-            wp.launch(scatter_fluid_velocity_kernel, dim=m.fluid_count, inputs=[view.ctx, state.velocity],
+            once(self._weighted.zero_)
+            once(self._weight.zero_)
+            once(wp.launch, scatter_fluid_velocity_kernel, dim=m.fluid_count, inputs=[view.ctx, state.velocity],
                       outputs=[self._weighted, self._weight], device=m.device)
-            wp.launch(wall_velocity_kernel, dim=m.boundary_count, inputs=[view.ctx, self._weighted, self._weight, int(free_slip_mirror)],
+            once(wp.launch, wall_velocity_kernel, dim=m.boundary_count, inputs=[view.ctx, self._weighted, self._weight, int(free_slip_mirror)],
                       outputs=[self._velocity], device=m.device)
         return self._velocity

@@ -9,7 +9,7 @@ import numpy as np
 import warp as wp
 
 from ..params import Param
-from ..parallel import launch_particles
+from ..parallel import launch_particles, once
 from ..sph import SPHContext, as_dt_array, curl_velocity, step_dt
 from .base import ForcePlugin, StateField
 
@@ -146,7 +146,7 @@ class ForceMicropolar(ForcePlugin):
                           self.nu_t * self.inverse_microinertia, self.angular_xsph, as_dt_array(dt, dev), int(update)],
                          [accel, self.vorticity, self._omega_next], device=dev)
         if update:
-            wp.copy(state.angular_velocity, self._omega_next)
+            once(wp.copy, state.angular_velocity, self._omega_next)
 
     def diagnostics_inputs(self, fields: dict) -> dict:
         """The spin for the spin energy and angular momentum: angular_velocity [rad/s] and Theta [m^2]

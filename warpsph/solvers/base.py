@@ -9,7 +9,7 @@ import warp as wp
 
 from ..errors import SimulationError
 from ..neighbors import NeighborList
-from ..parallel import launch_particles
+from ..parallel import launch_particles, once, run_if
 from ..forces.base import StepView
 from ..sph import SPHContext, as_dt_array
 from . import common as report_slots
@@ -162,7 +162,7 @@ class SolverBase:
             self.boundary_neighbors.compact(state.position, self.model.boundary_position)
 
         if self._capturing:
-            wp.capture_if(self.search_needed, compact)
+            run_if(self.search_needed, compact)
         elif not self.reuse_lists:
             compact()
 
@@ -180,7 +180,7 @@ class SolverBase:
     def non_pressure_accelerations(self, state, dt: float | None = None) -> wp.array:
         """accel <- gravity + every force plug-in's contribution [m/s^2] for this step's dt (`dt_array`)
         or dt [s] when given; returns the shared array."""
-        wp.launch(fill_gravity_kernel, dim=self.model.fluid_count, inputs=[self.accel, wp.vec3(*self.model.gravity)], device=self.model.device)
+        once(wp.launch, fill_gravity_kernel, dim=self.model.fluid_count, inputs=[self.accel, wp.vec3(*self.model.gravity)], device=self.model.device)
         dt_array = self.dt_array if dt is None else as_dt_array(dt, self.model.device)
         for force in self.forces:
             force.apply(self.view, state, self.accel, dt_array)
@@ -188,26 +188,26 @@ class SolverBase:
 
     def add_scaled(self, v: wp.array, a: wp.array) -> None:
         """v += dt a with this step's dt."""
-        wp.launch(add_scaled_kernel, dim=v.shape[0], inputs=[v, a, self.dt_array], device=self.model.device)
+        once(wp.launch, add_scaled_kernel, dim=v.shape[0], inputs=[v, a, self.dt_array], device=self.model.device)
 
     def advect(self, state) -> None:
         """x += dt v (wrapped on periodic axes), after particle shifting when it is on."""
         if self.shifting is not None:
             self.shifting.apply(self.view, state)
-        wp.launch(advect_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, self.dt_array,
+        once(wp.launch, advect_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, self.dt_array,
                                                                      wp.vec3(*self.model.domain_lo), wp.vec3(*self.model.period)],
                   device=self.model.device)
 
     def advect_by(self, state, w: wp.array) -> None:
         """x += dt w (wrapped on periodic axes): a displacement at rate w [m/s] that the velocity does not keep."""
-        wp.launch(advect_kernel, dim=self.model.fluid_count, inputs=[state.position, w, self.dt_array,
+        once(wp.launch, advect_kernel, dim=self.model.fluid_count, inputs=[state.position, w, self.dt_array,
                                                                      wp.vec3(*self.model.domain_lo), wp.vec3(*self.model.period)],
                   device=self.model.device)
 
     def velocity_stats(self, state) -> None:
         """stats <- (max |v| [m/s], non-finite particles, particles far outside the domain), on the device."""
-        self.stats.zero_()
-        wp.launch(step_stats_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, self.check_lo, self.check_hi],
+        once(self.stats.zero_)
+        once(wp.launch, step_stats_kernel, dim=self.model.fluid_count, inputs=[state.position, state.velocity, self.check_lo, self.check_hi],
                   outputs=[self.stats], device=self.model.device)
 
     def time_step(self, *, signal_speed: float = 0.0) -> None:
@@ -216,7 +216,7 @@ class SolverBase:
         cfg, m = self.config, self.model
         nu = self.viscous_nu()
         viscous = 0.06 * m.spacing**2 / nu if nu > 0.0 else cfg.dt_max  # explicit viscosity next to no-slip walls: measured stable
-        wp.launch(step_size_kernel, dim=1, inputs=[self.stats, self.dt_limit_array, cfg.cfl * m.spacing, float(signal_speed), viscous,
+        once(wp.launch, step_size_kernel, dim=1, inputs=[self.stats, self.dt_limit_array, cfg.cfl * m.spacing, float(signal_speed), viscous,
                                                    cfg.dt_min, cfg.dt_max], outputs=[self.dt_array], device=m.device)
 
     def viscous_nu(self) -> float:
@@ -281,12 +281,12 @@ class SolverBase:
         """The launches a graph records: the neighbour search at the current list sizes, then, unless a list
         overflowed (`search_ok`), `advance`."""
         m = self.model
-        wp.launch(begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
+        once(wp.launch, begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
         self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report,
                                               slot=REPORT_OVERFLOW, query_needed=self.search_needed)
         self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
                                                  slot=REPORT_OVERFLOW, query_needed=self.search_needed)
-        wp.capture_if(self.search_ok, lambda: self.advance(state))
+        run_if(self.search_ok, lambda: self.advance(state))
 
     def _read_report(self, report=None) -> StepInfo:
         """StepInfo from `report` (read back now unless given; slots `common.REPORT_*`); in graph mode also
@@ -321,7 +321,7 @@ class SolverBase:
 
     def write_report(self) -> None:
         """report <- dt, the step's stats and the solves' iterations and errors (the last launch of `advance`)."""
-        wp.launch(step_report_kernel, dim=1, inputs=[self.dt_array, self.stats, self.solves], outputs=[self.report], device=self.model.device)
+        once(wp.launch, step_report_kernel, dim=1, inputs=[self.dt_array, self.stats, self.solves], outputs=[self.report], device=self.model.device)
 
 
 def check_blow_up(bad: int, outside: int) -> None:

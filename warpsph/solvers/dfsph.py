@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles, particle_ranges, slot_sum
+from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles, loop_while, once, particle_ranges, slot_sum
 from ..params import Param
 from ..sph import SPHContext, cubic_w, density_rate, displacement_density_rate, gradient_correction_kernel, step_dt
 from .base import SolverBase
@@ -372,15 +372,15 @@ class SolverDFSPH(SolverBase):
         opt, dev = self.options, self.model.device
         slot = int(divergence) if slot is None else slot
         if opt["warm_start"] and warm > 0.0 and self._solved[slot]:
-            wp.launch(warm_scale_kernel, dim=1, inputs=[self.dt_array, float(warm), slot, int(warm_power)], outputs=[self.last_dt, self.warm_scales], device=dev)
+            once(wp.launch, warm_scale_kernel, dim=1, inputs=[self.dt_array, float(warm), slot, int(warm_power)], outputs=[self.last_dt, self.warm_scales], device=dev)
             residual, correct = self._launches(state, kappa, divergence, warm=True, slot=slot, velocity=velocity, corrected=corrected)
             residual.set_param("warm", 1)  # (a cached record was left at 0 below)
             residual.launch()
             correct.launch()
             residual.set_param("warm", 0)
         else:
-            kappa.zero_()
-            wp.launch(remember_dt_kernel, dim=1, inputs=[self.dt_array, slot], outputs=[self.last_dt], device=dev)
+            once(kappa.zero_)
+            once(wp.launch, remember_dt_kernel, dim=1, inputs=[self.dt_array, slot], outputs=[self.last_dt], device=dev)
             residual, correct = self._launches(state, kappa, divergence, warm=False, slot=slot, velocity=velocity, corrected=corrected)
         self._solved[slot] = True
 
@@ -390,19 +390,19 @@ class SolverDFSPH(SolverBase):
         next_launch = wp.launch(next_iteration_kernel, dim=1, inputs=[self.iterations, self.error_sum], device=dev, record_cmd=True)
 
         def check():
-            check_launch.launch()
+            once(check_launch.launch)
 
         def iteration():
             correct.launch()
-            next_launch.launch()
+            once(next_launch.launch)
             residual.launch()
             check()
 
-        self.iterations.zero_()
-        self.error_sum.zero_()
+        once(self.iterations.zero_)
+        once(self.error_sum.zero_)
         residual.launch()
         check()
-        wp.capture_while(self.more, iteration)
+        loop_while(self.more, iteration)
 
     def _corrected_context(self) -> SPHContext:
         """An SPH context like `ctx` whose pair gradients are the corrected ones (`dfsph_corrected_gradient_factor_kernel`),
@@ -433,7 +433,7 @@ class SolverDFSPH(SolverBase):
         with t.phase("neighbors"):
             self.compact_neighbors(state)
         with t.phase("pressure"):
-            self.excess_sum.zero_()
+            once(self.excess_sum.zero_)
             launch_particles(dfsph_density_factor_kernel, n, [self.ctx, int(self.mean_reference)],
                              [state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
             corrected = bool(opt["gradient_correction"])
@@ -454,13 +454,13 @@ class SolverDFSPH(SolverBase):
                 # the arrangement's density error: removed by a displacement w dt that is not kept as velocity
                 self._solve(state, state.kappa, divergence=1, tolerance=opt["max_divergence_error"], warm=1.0, warm_power=0,
                             min_iterations=opt["min_iterations"], slot=0, corrected=corrected)  # the pressure is kept whatever dt
-                self.displacement_rate.zero_()
+                once(self.displacement_rate.zero_)
                 self._solve(state, self.kappa_position, divergence=2, tolerance=opt["max_density_error"], warm=0.0, warm_power=0,
                             min_iterations=opt["min_iterations"], slot=2, velocity=self.displacement_rate)
             else:
                 self._solve(state, state.kappa, divergence=0, tolerance=opt["max_density_error"], warm=0.5, warm_power=2,
                             min_iterations=opt["min_iterations"], corrected=corrected)
-            wp.launch(pressure_from_kappa_kernel, dim=n, inputs=[state.kappa, state.kappa_divergence, state.density], outputs=[state.pressure], device=dev)
+            once(wp.launch, pressure_from_kappa_kernel, dim=n, inputs=[state.kappa, state.kappa_divergence, state.density], outputs=[state.pressure], device=dev)
         with t.phase("integrate"):
             if self.position_correction:
                 self.advect_by(state, self.displacement_rate)

@@ -20,7 +20,7 @@ import warnings
 
 import warp as wp
 
-from ..parallel import particle_ranges, serial_launches
+from ..parallel import replay_split, serial_launches, split_capture, split_threads
 from .common import REPORT_OVERFLOW
 
 GRAPH_MODES = ("auto", "on", "off")  # Simulation(graph=...): capture the step into a graph and replay it
@@ -28,15 +28,15 @@ GRAPH_MODES = ("auto", "on", "off")  # Simulation(graph=...): capture the step i
 
 def resolve_graph_mode(graph: str, device, fluid_count: int) -> str:
     """"on" or "off" for `graph` (one of GRAPH_MODES; ValueError otherwise). auto: on CUDA where conditional
-    graph nodes are supported (CUDA 12.4+ for the solve loops); on the CPU where the launches run as one
-    range anyway (a CPU graph replays on one thread; parallel.py)."""
+    graph nodes are supported (CUDA 12.4+ for the solve loops); always on the CPU (a scene split over
+    several threads captures one graph per thread; parallel.py)."""
     if graph not in GRAPH_MODES:
         raise ValueError(f"graph must be one of {', '.join(GRAPH_MODES)}, not {graph!r}")
     if graph != "auto":
         return graph
     if wp.get_device(device).is_cuda:
         return "on" if wp.is_conditional_graph_supported() else "off"
-    return "on" if len(particle_ranges(fluid_count, device)) == 1 else "off"
+    return "on"
 
 
 def array_fingerprint(values) -> tuple:
@@ -52,7 +52,7 @@ class StepGraph:
     def __init__(self, solver, mode: str):
         self.solver = solver
         self.mode = mode
-        self.graph = None
+        self.graph = None  # the captured step: a list of graphs, one per thread (one on CUDA and for small scenes)
         self.key = None
         self.capturing = False  # True while the step's launches are being recorded (no host reads then)
         self.captures = 0
@@ -86,7 +86,7 @@ class StepGraph:
         with s.timers.phase("step graph"):
             if not s.reuse_lists:  # (a reusing step queries no grid)
                 s.build_grids(state)
-            wp.capture_launch(self.graph)
+            replay_split(self.graph)
             report = s.report.numpy()
         if report[REPORT_OVERFLOW] != 0.0:  # a neighbour list outgrew its arrays: nothing was stepped
             self.overflows += 1
@@ -101,10 +101,20 @@ class StepGraph:
         False (with a warning, and eager steps from now on) where the capture fails."""
         s = self.solver
         device = s.model.device
+        threads = split_threads(s.model.fluid_count, device)
+        graphs = []
         self.capturing = True
         try:
-            with s.timers.paused(), serial_launches(), wp.ScopedCapture(device=device, force_module_load=False) as capture:
-                s.capture_body(state)
+            with s.timers.paused():
+                if threads == 1:
+                    with serial_launches(), wp.ScopedCapture(device=device, force_module_load=False) as capture:
+                        s.capture_body(state)
+                    graphs.append(capture.graph)
+                else:
+                    for k in range(threads):
+                        with split_capture(k, threads), wp.ScopedCapture(device=device, force_module_load=False) as capture:
+                            s.capture_body(state)
+                        graphs.append(capture.graph)
         except Exception as e:  # e.g. nested conditional nodes on an older driver; a capture runs nothing, so nothing changed
             warnings.warn(f"graph capture of the step failed on {device} ({type(e).__name__}: {e}); stepping without a graph",
                           RuntimeWarning, stacklevel=4)
@@ -113,6 +123,6 @@ class StepGraph:
             return False
         finally:
             self.capturing = False
-        self.graph, self.key = capture.graph, s.fingerprint(state)
+        self.graph, self.key = graphs, s.fingerprint(state)
         self.captures += 1
         return True

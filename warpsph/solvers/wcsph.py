@@ -6,7 +6,7 @@ import math
 import numpy as np
 import warp as wp
 
-from ..parallel import launch_particles
+from ..parallel import launch_particles, once
 from ..params import Param
 from ..sph import SPHContext
 from .base import SolverBase
@@ -80,7 +80,7 @@ class SolverWCSPH(SolverBase):
             self.compact_neighbors(state)
         with t.phase("pressure"):
             self.compute_density(state)
-            wp.launch(tait_pressure_kernel, dim=n, inputs=[state.density, m.rest_density, self.stiffness, float(opt["exponent"]),
+            once(wp.launch, tait_pressure_kernel, dim=n, inputs=[state.density, m.rest_density, self.stiffness, float(opt["exponent"]),
                                                            int(opt["clamp_negative_pressure"])], outputs=[state.pressure], device=dev)
         accel = self.forces_phase(state, signal_speed=self.speed_of_sound)
         with t.phase("pressure"):
