@@ -83,7 +83,7 @@ def main() -> int:
     rows.append(("density", lambda: s.compute_density(st)))
     rows.append(("non-pressure forces", lambda: s.non_pressure_accelerations(st)))
     if s.name == "dfsph":
-        residual, correct = s._launches(st, st.kappa, divergence=False, warm=False)
+        residual, correct = s._launches(st, st.kappa, divergence=0, warm=False, slot=0, corrected=bool(s.options["gradient_correction"]))
         rows += [("DFSPH residual pass", residual.launch), ("DFSPH correction pass", correct.launch)]
     print(f"{a.scene}: r = {a.radius} m, {n} fluid and {m.boundary_count} boundary particles, {sim.device}, after {a.steps} steps")
     for name, f in rows:

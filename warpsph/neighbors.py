@@ -228,8 +228,8 @@ class NeighborList:
             self.scratch = None
         if self.indices.shape[0] < self.total:
             capacity = int(self.total * 1.25) + 16
-            if self.indices.shape[0] < 4 * n:  # a sparse list (a wall list as the fluid reaches the wall): at least double
-                capacity = max(capacity, 2 * self.indices.shape[0])
+            if self.indices.shape[0] < 4 * n:  # a sparse list (a wall list as the fluid reaches the wall): room for 4 pairs a
+                capacity = max(capacity, 2 * self.indices.shape[0], 4 * n)  # particle at once (each growth is a new capture)
             self._allocate_pairs(capacity)
 
     def build_grid(self, points: wp.array) -> None:
