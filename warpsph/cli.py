@@ -51,6 +51,20 @@ def _positive_int(flag):
     return parse
 
 
+def _format_list(text):
+    """--format: a comma list of usd, vtp, ply (no repeats) -> a list."""
+    names = [t.strip() for t in text.split(",")]
+    for name in names:
+        if name not in ("usd", "vtp", "ply"):
+            raise argparse.ArgumentTypeError(f"--format: unknown format '{name}' in '{text}'; use a comma list of usd, vtp, ply")
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"--format: a format is repeated in '{text}'")
+    if "usd" not in names:
+        raise argparse.ArgumentTypeError(f"--format: '{text}' must include usd (the USD animation is always written; "
+                                         f"vtp and ply go beside it)")
+    return names
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="warpsph", description="SPH fluid simulator on NVIDIA Warp (CPU or CUDA), writing USD animations.")
     from . import __version__
@@ -59,7 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="simulate a scene and write a USD animation")
     run.add_argument("scene", nargs="?", help=f"scene file (.toml); default: the shipped '{DEFAULT_SCENE}' scene")
-    run.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:N")
+    run.add_argument("--device", default="auto", help="Warp device: auto (default: the first CUDA device, else cpu), cpu or cuda:N")
+    run.add_argument("--format", type=_format_list, metavar="usd,vtp,ply", help="files to write (comma list; default: "
+                     "output.formats, usd): the USD animation and per-frame <stem>.frames/<stem>.NNNN.vtp (ParaView) / .ply (Houdini)")
     run.add_argument("--graph", choices=("auto", "on", "off"), default="auto",
                      help="capture the step into a graph and replay it (a CUDA graph on a GPU); auto: on a GPU and for CPU scenes that run on one thread")
     run.add_argument("--output", "-o", help="output .usdc or .usda (default: <scene name>.usdc in the current directory)")
@@ -91,8 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="local worker processes (default: what the cores and memory allow; one per GPU with --device cuda)")
     wedge.add_argument("--scheduler", metavar="ADDRESS", help="run on this dask.distributed scheduler (tcp://host:port) "
                        "instead of local processes; needs pip install \"warpsph[cluster]\"")
-    wedge.add_argument("--device", choices=("cpu", "cuda", "auto"), default="cpu",
-                       help="cpu (default; one thread per variant), cuda (one variant per GPU) or auto (cuda where there is a GPU)")
+    wedge.add_argument("--device", choices=("cpu", "cuda", "auto"), default="auto",
+                       help="auto (default: cuda where there is a GPU, else cpu), cpu (one thread per variant) or cuda (one variant per GPU)")
     wedge.add_argument("--contact-sheet", metavar="SHEET.png",
                        help="render every variant's last frame (as `warpsph preview`) into one grid PNG, in variant order")
     wedge.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary table")
@@ -107,7 +123,7 @@ def _add_preview_parser(sub) -> None:
     pre.add_argument("--surface", action="store_true", help="render the surface mesh instead of the particles")
     pre.add_argument("--width", type=_positive_int("--width"), default=640, help="image width in pixels (default 640)")
     pre.add_argument("--height", type=_positive_int("--height"), default=480, help="image height in pixels (default 480)")
-    pre.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:N")
+    pre.add_argument("--device", default="auto", help="Warp device: auto (default: the first CUDA device, else cpu), cpu or cuda:N")
     pre.add_argument("--overwrite", action="store_true", help="replace an existing image instead of choosing a new name")
     pre.add_argument("--quiet", "-q", action="store_true", help="no summary line")
 
@@ -118,16 +134,19 @@ def cmd_preview(args) -> int:
     out = Path(args.output)
     if out.suffix.lower() != ".png":
         raise _output_error(out, "the output must end in .png")
+    from .warp_runtime import usable_device
+
+    device = usable_device(args.device)
     outputs = reserve_file(out, overwrite=args.overwrite)
     try:
         summary = render_file(args.input, outputs.usd, frame=args.frame, surface=args.surface,
-                              width=args.width, height=args.height, device=args.device)
+                              width=args.width, height=args.height, device=device)
     finally:
         outputs.release_unused()
     if not args.quiet:
         what = f"{summary.triangles} triangles" if args.surface else f"{summary.particles} particles"
         print(f"warpsph: preview: frame {summary.frame:g}, {what}, {args.width} x {args.height} in "
-              f"{summary.seconds:.2f} s; wrote {outputs.usd}")
+              f"{summary.seconds:.2f} s on {device}; wrote {outputs.usd}")
     return 0
 
 
@@ -171,9 +190,16 @@ class Outputs:
     csv: Path | None
     created: tuple = ()
     notice: str = ""  # "warpsph: x exists; writing x.1 instead ...", said once the run has started
+    frames: Path | None = None  # the folder of the per-frame files (io/frames.py), made for this run if reserved
 
     def release_unused(self) -> None:
-        """Remove the reserved files that are still the empty placeholders created for this run."""
+        """Remove the reserved files that are still the empty placeholders created for this run (and an
+        empty frames folder)."""
+        if self.frames is not None:
+            try:
+                self.frames.rmdir()  # only when empty
+            except OSError:
+                pass
         for path, ident in self.created:
             try:
                 st = os.stat(path)
@@ -209,6 +235,7 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
     With `overwrite`, the requested names are used as they are (not directories). Stale private files of
     killed runs of these names are removed first."""
     from .diagnostics import diagnostics_path
+    from .io.frames import FRAME_FORMATS, clear_frame_files, frames_dir
     from .io.usd import remove_stale_private_files
 
     if requested is not None and not requested.strip():
@@ -228,16 +255,26 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
         raise _output_error(text, f"cannot create the folder {path.parent}: {e.strerror}") from None
     remove_stale_private_files(path)
     want_csv = scene.output.diagnostics
+    want_frames = any(f in FRAME_FORMATS for f in scene.output.formats)
     if overwrite:
         csv = diagnostics_path(path) if want_csv else None
         if csv is not None and csv.is_dir():
             raise _output_error(csv, "the diagnostics file is a directory")
-        return Outputs(path, csv)
+        frames = frames_dir(path) if want_frames else None
+        if frames is not None:
+            if frames.exists() and not frames.is_dir():
+                raise _output_error(frames, "the frames folder is a file")
+            if frames.is_dir():
+                clear_frame_files(frames, path.stem)  # the frames of the run it replaces
+        return Outputs(path, csv, frames=frames)
     for k in range(10000):
         usd = path if k == 0 else path.with_name(f"{path.stem}.{k}{path.suffix}")
         csv = diagnostics_path(usd) if want_csv else None
         if usd.with_name(usd.name + ".clips").exists():
             continue  # the frames of a killed run's file of this name (or of one being written)
+        frames = frames_dir(usd) if want_frames else None
+        if frames is not None and frames.exists():
+            continue  # another run's frame files
         usd_id = _create_exclusive(usd)
         if usd_id is None:
             continue
@@ -245,14 +282,29 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
         if csv_id is None:
             Outputs(usd, None, ((usd, usd_id),)).release_unused()
             continue
+        created = ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ())
+        if frames is not None and not _mkdir_exclusive(frames):
+            Outputs(usd, None, created).release_unused()
+            continue
         notice = ""
         if k:
-            first = [path] + ([diagnostics_path(path)] if csv is not None else [])
+            first = [path] + ([diagnostics_path(path)] if csv is not None else []) + ([frames_dir(path)] if frames else [])
             existing = [str(p) for p in first if p.exists()] or [str(path)]
             notice = (f"warpsph: {' and '.join(existing)} {'exist' if len(existing) > 1 else 'exists'}; writing {usd}"
                       + (f" and {csv}" if csv is not None else "") + " instead (--overwrite replaces it)")
-        return Outputs(usd, csv, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()), notice)
+        return Outputs(usd, csv, created, notice, frames)
     raise _output_error(text, "no free name: name.1 to name.9999 exist")
+
+
+def _mkdir_exclusive(path: Path) -> bool:
+    """Create the folder `path` (atomically, like O_EXCL): False if something of that name exists."""
+    try:
+        os.mkdir(path)
+    except FileExistsError:
+        return False
+    except OSError as e:
+        raise _output_error(path, f"cannot create the folder: {e.strerror}") from None
+    return True
 
 
 def reserve_file(requested: Path, *, overwrite: bool) -> Outputs:
@@ -329,6 +381,8 @@ def _load(args):
         overrides.append(f"simulation.end_time={args.end_time!r}")
     if getattr(args, "fps", None) is not None:
         overrides.append(f"simulation.fps={args.fps!r}")
+    if getattr(args, "format", None) is not None:
+        overrides.append("output.formats=[" + ", ".join(f'"{f}"' for f in args.format) + "]")
     return load_scene(resolve_scene_path(args.scene), overrides=overrides)
 
 
@@ -363,7 +417,12 @@ def _format_dict(d: dict, prefix: str = "") -> str:
 
 
 def cmd_run(args) -> int:
+    from .io.frames import require_meshio
+    from .warp_runtime import usable_device
+
     scene = _load(args)
+    require_meshio(scene.output.formats)
+    args.device = usable_device(args.device)
     outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite)
     try:
         return _run(args, scene, outputs.usd, outputs.notice)
@@ -416,6 +475,7 @@ def _run(args, scene, output: Path, notice: str = "") -> int:
               + (f", {summary.removed} particles removed for leaving the domain" if summary.removed else "") + "\n"
               f"warpsph: wrote {summary.frames} frames to {summary.output}"
               + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else "")
+              + (f"; {summary.frame_files} frame files in {summary.frames_dir}" if summary.frames_dir else "")
               + (f"; checkpoint {summary.checkpoint_path}" if summary.checkpoints else ""))
     return 128 + summary.signal if summary.interrupted else 0
 

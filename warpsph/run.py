@@ -40,6 +40,8 @@ class RunSummary:
     removed: int = 0  # particles removed for leaving the domain
     checkpoints: int = 0
     phase_seconds: dict = field(default_factory=dict)
+    frames_dir: str | None = None  # the folder of the per-frame .vtp/.ply files (io/frames.py), None if none
+    frame_files: int = 0
 
 
 def run_simulation(sim, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
@@ -55,6 +57,7 @@ class Runner:
 
     def __init__(self, sim):
         self.sim = sim
+        self.frame_files = None  # io/frames.FrameFilesWriter of the run's vtp/ply files, if any
 
     def run(self, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
             progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
@@ -126,17 +129,20 @@ class Runner:
         want_diag = sim.scene.output.diagnostics if diagnostics is None else diagnostics
         diag_path = diagnostics_path(output)
         writer = diag_writer = None
+        self.frame_files = None
         try:
+            self.frame_files = self._open_frame_files(output, summary)
             if want_diag:
                 diag_writer = DiagnosticsWriter(diag_path)
                 summary.diagnostics_path = str(diag_path)
             writer = UsdWriter(output, fps=fps, dimension=sim.model.dimension, fluid_name=sim.scene.fluid.name,
                                particle_radius=sim.model.particle_radius, ascii=ascii,
                                metadata={"warpsph:surface": dict(sim.scene.output.surface)},
-                               color_by=sim.scene.output.color_by, color_max=sim.scene.output.color_max)
+                               color_by=sim.scene.output.color_by, color_max=sim.scene.output.color_max,
+                               precision=sim.scene.output.precision)
             self._write_walls(writer)
         except BaseException as e:
-            self._discard_outputs(writer, diag_writer, output)
+            self._discard_outputs(writer, diag_writer, output, self.frame_files)
             if isinstance(e, OSError):
                 raise _output_error(e, output, 0) from None
             raise
@@ -148,7 +154,7 @@ class Runner:
         try:
             with _interrupt_deferred():
                 if summary.frames == 0 and summary.output:
-                    self._discard_outputs(writer, diag_writer, summary.output)
+                    self._discard_outputs(writer, diag_writer, summary.output, self.frame_files)
                     return
                 try:
                     if writer is not None:
@@ -163,9 +169,30 @@ class Runner:
             return e
         return None
 
+    def _open_frame_files(self, output, summary: RunSummary):
+        """The FrameFilesWriter of output.formats' vtp/ply into <stem>.frames/ (created if absent), or None."""
+        from .io.frames import FRAME_FORMATS, FrameFilesWriter, frames_dir, require_meshio
+
+        formats = [f for f in self.sim.scene.output.formats if f in FRAME_FORMATS]
+        if not formats:
+            return None
+        require_meshio(formats)
+        folder = frames_dir(output)
+        folder.mkdir(exist_ok=True)
+        summary.frames_dir = str(folder)
+        frame_files = FrameFilesWriter(folder, Path(output).stem, formats)
+        frame_files.remove_private_files()
+        return frame_files
+
     @staticmethod
-    def _discard_outputs(writer, diag_writer, output) -> None:
-        """Close and remove the files a run created (it wrote no frame)."""
+    def _discard_outputs(writer, diag_writer, output, frame_files=None) -> None:
+        """Close and remove the files a run created (it wrote no frame); an empty frames folder goes too."""
+        if frame_files is not None:
+            frame_files.remove_private_files()
+            try:
+                frame_files.folder.rmdir()
+            except OSError:
+                pass
         if diag_writer is not None:
             diag_writer.close()
             _remove(diag_writer.path)
@@ -183,17 +210,29 @@ class Runner:
         if sim.scene.output.boundary_particles and sim.model.boundary_count:
             writer.add_boundary_points("particles", sim.model.boundary_position.numpy(), 2.0 * sim.model.particle_radius)
 
-    def _write_usd_frame(self, writer, frame: int, f: dict) -> None:
+    def _exported(self, f: dict) -> dict:
+        """The per-particle arrays of output.primvars by primvar name, from the frame's fields `f`."""
+        sim = self.sim
+        arrays = {"velocity": f["velocity"], "density": f["density"], "pressure": f["pressure"], "vorticity": f["vorticity"],
+                  "vorticityMagnitude": np.linalg.norm(f["vorticity"], axis=1)}
+        for pf in sim._plugin_fields:
+            if pf.primvar is not None:
+                arrays[pf.primvar] = f[pf.name]
+        return {name: arrays[name] for name in arrays if name in sim.scene.output.primvars}
+
+    def _write_usd_frame(self, writer, frame: int, f: dict, arrays: dict) -> None:
         sim = self.sim
         for g in sim.model.boundary_groups:
             if g.moving:
                 writer.set_obstacle_transform(g.name, frame, g.transform(sim.time))
-        primvars = {"density": f["density"], "pressure": f["pressure"], "vorticity": f["vorticity"],
-                    "vorticityMagnitude": np.linalg.norm(f["vorticity"], axis=1)}
-        for pf in sim._plugin_fields:
-            if pf.primvar is not None:
-                primvars[pf.primvar] = f[pf.name]
-        writer.write_frame(frame, positions=f["position"], velocities=f["velocity"], ids=f["id"], primvars=primvars)
+        primvars = {k: v for k, v in arrays.items() if k != "velocity"}  # velocity: the Points' velocities attribute
+        writer.write_frame(frame, positions=f["position"], velocities=arrays.get("velocity"), ids=f["id"], primvars=primvars)
+
+    def _write_frame_files(self, frame: int, f: dict, arrays: dict) -> None:
+        """The frame's .vtp/.ply files: positions, the exported arrays (float16 values with precision "half") and id."""
+        half = self.sim.scene.output.precision == "half"
+        values = {k: np.asarray(v, dtype=np.float16 if half else np.float32) for k, v in arrays.items()}
+        self.frame_files.write(frame, np.asarray(f["position"], dtype=np.float32), {**values, "id": f["id"]})
 
     def _emit_frame(self, frame: int, writer, diag_writer, summary: RunSummary) -> None:
         sim = self.sim
@@ -204,12 +243,16 @@ class Runner:
                 diag_writer.write(d)
             if writer is not None:
                 try:
-                    self._write_usd_frame(writer, frame, f)
+                    arrays = self._exported(f)
+                    if self.frame_files is not None:
+                        self._write_frame_files(frame, f, arrays)
+                    self._write_usd_frame(writer, frame, f, arrays)
                 except OSError:
                     if diag_writer is not None:
                         diag_writer.drop_last()  # the CSV keeps one row per frame in the USD
                     raise
                 summary.frames += 1
+                summary.frame_files = self.frame_files.files_written if self.frame_files is not None else 0
         if d["max_density_error"] > sim.config.max_density_error_abort and sim.step_count > 0:
             raise SimulationError(f"max density error {100 * d['max_density_error']:.1f} % exceeds "
                                   f"simulation.max_density_error_abort = {100 * sim.config.max_density_error_abort:.1f} %; "

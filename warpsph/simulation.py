@@ -40,7 +40,7 @@ class Simulation:
     def __init__(self, scene, device: str = "cpu", *, profile: bool = False, graph: str = "auto"):
         warp_runtime.init()
         try:
-            self.device = str(wp.get_device(device))
+            self.device = str(wp.get_device(warp_runtime.resolve_device(device)))
         except Exception as e:  # warp raises plain RuntimeError/ValueError for unknown devices
             raise WarpsphError(f"--device: cannot use device '{device}': {e}") from None
         cpu_threads()  # a malformed WARPSPH_CPU_THREADS fails here, before any work

@@ -10,6 +10,35 @@ CUDA_DRIVER_NOTICE = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA
 do not need a driver, and a CUDA device asked for is reported by Simulation (`--device`) instead."""
 
 
+def resolve_device(name: str, cuda_devices=None) -> str:
+    """A --device value as a Warp device name: "auto" -> the first CUDA device ("cuda:0") if there is one,
+    else "cpu"; any other name is returned as it is (Simulation and the renderers check it).
+    `cuda_devices`: the CUDA device names to choose from (default: Warp's, wp.get_cuda_devices())."""
+    if name != "auto":
+        return name
+    if cuda_devices is None:
+        import warp as wp
+
+        init()
+        cuda_devices = [str(d) for d in wp.get_cuda_devices()]
+    return str(cuda_devices[0]) if len(cuda_devices) else "cpu"
+
+
+def usable_device(name: str) -> str:
+    """`resolve_device(name)`, checked by Warp: a name Warp cannot use is a one-line WarpsphError (--device)."""
+    import warp as wp
+
+    from .errors import WarpsphError
+
+    device = resolve_device(name)
+    init()
+    try:
+        return str(wp.get_device(device))
+    except Exception as e:  # warp raises plain RuntimeError/ValueError for unknown devices
+        reason = " ".join(str(e).split())
+        raise WarpsphError(f"--device: cannot use device '{device}': {reason}") from None
+
+
 def init() -> None:
     """wp.init() without the native CUDA-driver notice; any other native output of the start-up is
     passed on to stderr. A no-op once Warp is initialised."""

@@ -67,6 +67,13 @@ def _as_float_array(a, n, what):
     return Vt.FloatArray.FromNumpy(a)
 
 
+def _primvar_type(ncomp: int, half: bool):
+    """The Sdf type of a primvar of 1 or 3 components: float[] / vector3f[], or half[] / half3[]."""
+    if half:
+        return Sdf.ValueTypeNames.HalfArray if ncomp == 1 else Sdf.ValueTypeNames.Half3Array
+    return Sdf.ValueTypeNames.FloatArray if ncomp == 1 else Sdf.ValueTypeNames.Vector3fArray
+
+
 def _as_int64_array(a, n, what):
     a = np.asarray(a)
     if a.ndim != 1 or a.shape[0] != n:
@@ -127,11 +134,16 @@ class UsdWriter(_Publishing):
         metadata: dict | None = None,
         color_by: str = "none",
         color_max: float = 0.0,
+        precision: str = "float",
     ):
         """`metadata`: extra customLayerData entries (e.g. "warpsph:surface", the scene's [output.surface]);
         `color_by`: "none" (one displayColor), "speed" or a scalar primvar's name (e.g. "vorticityMagnitude")
-        mapped per particle by :func:`colormap` on [0, color_max] (0: the largest value so far)."""
+        mapped per particle by :func:`colormap` on [0, color_max] (0: the largest value so far);
+        `precision`: "float" or "half" (the primvars as half[] / half3[]; points and velocities stay float)."""
         self.path = pathlib.Path(path)
+        if precision not in ("float", "half"):
+            raise ValueError(f"precision must be 'float' or 'half', got {precision!r}")
+        self._half = precision == "half"
         self._color_by, self._color_max = str(color_by), float(color_max)
         self._color_seen = 0.0
         self._metadata = dict(metadata or {})
@@ -384,7 +396,7 @@ class UsdWriter(_Publishing):
     # ------------------------------------------------------------------ frames
 
     def write_frame(self, frame: int, *, positions, velocities, ids, primvars: dict | None = None) -> None:
-        """Author one frame (integer time code) of the fluid and save the file."""
+        """Author one frame (integer time code) of the fluid and save the file; velocities=None: not authored."""
         self._check_open()
         if isinstance(frame, bool) or int(frame) != frame or frame < 0:
             raise ValueError(f"frame must be a non-negative integer, got {frame!r}")
@@ -394,7 +406,7 @@ class UsdWriter(_Publishing):
             raise ValueError(f"positions must have shape (N, 3), got {pos.shape}")
         n = pos.shape[0]
         pts = _as_vec3f_array(pos, n, "positions")
-        vel = _as_vec3f_array(velocities, n, "velocities")
+        vel = _as_vec3f_array(velocities, n, "velocities") if velocities is not None else None
         idv = _as_int64_array(ids, n, "ids")
         extent = _extent(np.asarray(pos, dtype=np.float32), self.particle_radius)
 
@@ -410,18 +422,19 @@ class UsdWriter(_Publishing):
             known = self._primvars.get(name)
             if known is not None and known[1] != ncomp:
                 raise ValueError(f"primvar {name!r} changed from {known[1]} to {ncomp} components")
-            pv_values[name] = (_as_float_array(a, n, name) if ncomp == 1 else _as_vec3f_array(a, n, name), ncomp)
+            pv_values[name] = (self._primvar_value(a, n, name, ncomp), ncomp)
 
         f = self._fluid
         self._set(f.GetPointsAttr(), pts, frame)
-        self._set(f.GetVelocitiesAttr(), vel, frame)
+        if vel is not None:
+            self._set(f.GetVelocitiesAttr(), vel, frame)
         self._set(f.GetIdsAttr(), idv, frame)
         self._set(f.GetExtentAttr(), extent, frame)
         if self._color_by != "none":
             self._set(f.GetDisplayColorAttr(), self._colors(n, velocities, primvars or {}), frame)
         for name, (value, ncomp) in pv_values.items():
             if name not in self._primvars:
-                type_name = Sdf.ValueTypeNames.FloatArray if ncomp == 1 else Sdf.ValueTypeNames.Vector3fArray
+                type_name = _primvar_type(ncomp, self._half)
                 pv = self._primvars_api.CreatePrimvar(name, type_name, UsdGeom.Tokens.vertex)
                 self._primvars[name] = (pv, ncomp)
                 self._static_dirty = True
@@ -432,7 +445,7 @@ class UsdWriter(_Publishing):
             if name not in pv_values:  # absent this frame: block, so no stale array of the wrong length is held
                 self._set(pv.GetAttr(), Sdf.ValueBlock(), frame)
         if not self.ascii:
-            self._frame_bytes += sum(4 * len(v) * (3 if n == 3 else 1) for v, n in pv_values.values()) + 36 * n
+            self._frame_bytes += sum((2 if self._half else 4) * len(v) * (3 if n == 3 else 1) for v, n in pv_values.values()) + 36 * n
             self._chunk_frames += frame not in self._time_set
 
         if frame not in self._time_set:
@@ -441,9 +454,18 @@ class UsdWriter(_Publishing):
             self._frames_written += 1
         self._end = max(self._end, frame)
         self._stage.SetEndTimeCode(self._end)
-        self._next_frame_bytes = sum(np.asarray(a).nbytes for a in (pos, velocities, ids, *(primvars or {}).values()))
+        self._next_frame_bytes = sum(np.asarray(a).nbytes for a in (pos, velocities, ids, *(primvars or {}).values()) if a is not None)
         self._save()
         self._published.add(frame)
+
+    def _primvar_value(self, a, n, name, ncomp):
+        """A primvar's Vt array: float[] / vector3f[], or half[] / half3[] with precision "half"."""
+        if not self._half:
+            return _as_float_array(a, n, name) if ncomp == 1 else _as_vec3f_array(a, n, name)
+        h = np.ascontiguousarray(np.asarray(a, dtype=np.float16).reshape((n,) if ncomp == 1 else (n, 3)))
+        if n == 0:
+            return Vt.HalfArray() if ncomp == 1 else Vt.Vec3hArray()
+        return Vt.HalfArray.FromNumpy(h) if ncomp == 1 else Vt.Vec3hArray.FromNumpy(h)
 
     def _colors(self, n, velocities, primvars):
         """displayColor (n colours) of this frame by `color_by` (speed: |velocity| [m/s])."""

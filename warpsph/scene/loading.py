@@ -17,7 +17,7 @@ from .overrides import apply_overrides
 from .schema import (AXES, DOMAIN, FACES, FLUID_BLOCK, KEYFRAME, MATERIAL, OBSTACLE, OUTPUT, PLACED_MESH,
                      PLACED_OPTIONAL, RESERVED_PRIMS, SECTIONS, SIMULATION, SOLVER, SURFACE, WALL, DomainConfig,
                      FluidBlock, MaterialConfig, ObstacleConfig, OutputConfig, Scene, SimulationConfig,
-                     SolverConfig, WallConfig)
+                     SolverConfig, WallConfig, primvar_names)
 from .validation import (_Ctx, _array_of_tables, _check_box, _check_extent, _check_geometry, _check_keys,
                          _check_resolution, _check_value, _default, _describe, _fmt, _fmt_vec, _identifier,
                          _is_number, _keyframe_turn, _one_line, _read_table, _section, _table)
@@ -57,7 +57,7 @@ def parse_scene(data: dict, path=None) -> Scene:
     blocks = _parse_blocks(ctx, data, sim.particle_radius)
     walls = _parse_walls(ctx, data)
     obstacles = _parse_obstacles(ctx, data, {w.name for w in walls}, sim.particle_radius)
-    output = _parse_output(ctx, _section(ctx, data, "output"))
+    output = _parse_output(ctx, _section(ctx, data, "output"), fluid.vorticity)
     domain = _resolve_domain(ctx, domain, sim, blocks, walls, obstacles)
     _check_resolution(ctx, sim.particle_radius, domain)
     _check_geometry(ctx, domain, blocks, walls)
@@ -65,10 +65,28 @@ def parse_scene(data: dict, path=None) -> Scene:
                  output, copy.deepcopy(data), obstacles)
 
 
-def _parse_output(ctx, raw: dict) -> OutputConfig:
+def _parse_output(ctx, raw: dict, vorticity: str) -> OutputConfig:
     v = _read_table(ctx, raw, OUTPUT, "output", extra=("surface",))
     v["surface"] = _read_table(ctx, _section(ctx, raw, "surface"), SURFACE, "output.surface")
+    v["primvars"] = _resolve_primvars(ctx, v["primvars"], primvar_names(vorticity))
+    if "usd" not in v["formats"]:
+        ctx.fail("output.formats", f"must include 'usd' (the USD animation is always written; vtp and ply go beside it), got {list(v['formats'])}")
+    needs = {"speed": "velocity", "vorticityMagnitude": "vorticityMagnitude"}.get(v["color_by"])
+    if needs is not None and needs not in v["primvars"]:
+        ctx.fail("output.primvars", f"color_by = {v['color_by']!r} needs {needs!r} in output.primvars")
     return OutputConfig(**v)
+
+
+def _resolve_primvars(ctx, names: tuple, valid: tuple) -> tuple:
+    """output.primvars: ("all",) -> every valid name; else the names, each checked against `valid`."""
+    if names == ("all",):
+        return valid
+    if "all" in names:
+        ctx.fail("output.primvars", f"'all' stands alone (every primvar), got {list(names)}")
+    for name in names:
+        if name not in valid:
+            ctx.fail("output.primvars", f"unknown primvar {name!r}; valid: 'all' or {', '.join(valid)}")
+    return names
 
 
 def _parse_simulation(ctx, raw: dict) -> SimulationConfig:

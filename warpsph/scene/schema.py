@@ -144,7 +144,24 @@ OUTPUT = (
     Param("color_by", "str", "none", doc="particle displayColor: 'none' (one blue), or a per-particle colour map of "
           "'speed' or 'vorticityMagnitude' (blue -> red, 0 to color_max)", choices=("none", "speed", "vorticityMagnitude")),
     Param("color_max", "float", 0.0, 0.0, None, "m/s or 1/s", "top of the colour map; 0 = the largest value of the frames so far"),
+    Param("formats", "strlist", ("usd",), doc="files a run writes: the USD animation and per-frame <stem>.frames/<stem>.NNNN.vtp "
+          "(ParaView) / .ply (Houdini; the 'formats' extra) beside it; `warpsph run --format` overrides (docs/formats.md)",
+          choices=("usd", "vtp", "ply")),
+    Param("primvars", "strlist", ("all",), doc="per-particle arrays the USD and the frame files get: 'all', or any of "
+          "velocity, density, pressure, vorticity, vorticityMagnitude and the vorticity method's fields (micropolar: "
+          "angularVelocity); [] = positions and ids only"),
+    Param("precision", "str", "float", doc="primvar precision: 'half' writes them as half/half3 in USD (not the points "
+          "or the velocities attribute; see docs/formats.md)", choices=("float", "half")),
 )
+
+FLUID_PRIMVARS = ("velocity", "density", "pressure", "vorticity", "vorticityMagnitude")
+"""The per-particle arrays every run can export (`output.primvars`); the vorticity method adds its FIELDS' primvars."""
+
+
+def primvar_names(vorticity: str) -> tuple:
+    """Every name `output.primvars` accepts for a fluid with vorticity method `vorticity`."""
+    fields = getattr(VORTICITY_METHODS[vorticity], "FIELDS", ())
+    return FLUID_PRIMVARS + tuple(f.primvar for f in fields if f.primvar is not None)
 
 SURFACE = (
     Param("smoothing_length", "float", 2.0, 0.5, 10.0, "r", "SPH smoothing length of the colour field, in particle radii"),
@@ -255,6 +272,9 @@ class OutputConfig:
     diagnostics: bool
     color_by: str = "none"
     color_max: float = 0.0
+    formats: tuple = ("usd",)
+    primvars: tuple = FLUID_PRIMVARS  # resolved: "all" -> every name of primvar_names
+    precision: str = "float"
     surface: dict = field(default_factory=lambda: defaults(SURFACE))
 
 
