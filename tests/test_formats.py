@@ -281,3 +281,21 @@ def test_run_and_preview_say_the_device(tmp_path, capsys):
 def _out_and_err(capsys):
     captured = capsys.readouterr()
     return captured.out + captured.err
+
+
+def test_half_overflow_warns_once_and_writes_inf(tmp_path):
+    from warpsph.io.usd import UsdWriter
+
+    w = UsdWriter(tmp_path / "o.usda", fps=10, dimension=3, particle_radius=0.01, precision="half")
+    pos = np.zeros((3, 3))
+    with pytest.warns(UserWarning, match=r"'pressure' beyond \+-65504 .* frame 0"):
+        w.write_frame(0, positions=pos, velocities=pos, ids=np.arange(3), primvars={"pressure": np.array([1.0, 7e4, 2e3])})
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # said once per primvar
+        w.write_frame(1, positions=pos, velocities=pos, ids=np.arange(3), primvars={"pressure": np.array([1.0, 8e4, 2e3])})
+    w.close()
+    stage = Usd.Stage.Open(str(tmp_path / "o.usda"))
+    p = np.asarray(stage.GetPrimAtPath("/World/Fluid").GetAttribute("primvars:pressure").Get(1), dtype=np.float64)
+    assert p[0] == 1.0 and np.isinf(p[1]) and p[2] == 2000.0

@@ -231,7 +231,8 @@ class Runner:
     def _write_frame_files(self, frame: int, f: dict, arrays: dict) -> None:
         """The frame's .vtp/.ply files: positions, the exported arrays (float16 values with precision "half") and id."""
         half = self.sim.scene.output.precision == "half"
-        values = {k: np.asarray(v, dtype=np.float16 if half else np.float32) for k, v in arrays.items()}
+        with np.errstate(over="ignore"):  # beyond half's range: inf, as in the USD (which warns once)
+            values = {k: np.asarray(v, dtype=np.float16 if half else np.float32) for k, v in arrays.items()}
         self.frame_files.write(frame, np.asarray(f["position"], dtype=np.float32), {**values, "id": f["id"]})
 
     def _emit_frame(self, frame: int, writer, diag_writer, summary: RunSummary) -> None:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import os
 import pathlib
 import shutil
+import warnings
 
 import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdPhysics, Vt
@@ -144,6 +145,8 @@ class UsdWriter(_Publishing):
         if precision not in ("float", "half"):
             raise ValueError(f"precision must be 'float' or 'half', got {precision!r}")
         self._half = precision == "half"
+        self._half_overflow = set()  # primvars already warned about (a value beyond half's range)
+        self._writing_frame = None
         self._color_by, self._color_max = str(color_by), float(color_max)
         self._color_seen = 0.0
         self._metadata = dict(metadata or {})
@@ -401,6 +404,7 @@ class UsdWriter(_Publishing):
         if isinstance(frame, bool) or int(frame) != frame or frame < 0:
             raise ValueError(f"frame must be a non-negative integer, got {frame!r}")
         frame = int(frame)
+        self._writing_frame = frame
         pos = np.asarray(positions)
         if pos.ndim != 2 or pos.shape[1] != 3:
             raise ValueError(f"positions must have shape (N, 3), got {pos.shape}")
@@ -462,7 +466,12 @@ class UsdWriter(_Publishing):
         """A primvar's Vt array: float[] / vector3f[], or half[] / half3[] with precision "half"."""
         if not self._half:
             return _as_float_array(a, n, name) if ncomp == 1 else _as_vec3f_array(a, n, name)
-        h = np.ascontiguousarray(np.asarray(a, dtype=np.float16).reshape((n,) if ncomp == 1 else (n, 3)))
+        with np.errstate(over="ignore"):
+            h = np.ascontiguousarray(np.asarray(a, dtype=np.float16).reshape((n,) if ncomp == 1 else (n, 3)))
+        if name not in self._half_overflow and np.isinf(h).any() and not np.isinf(np.asarray(a, dtype=np.float64)).any():
+            self._half_overflow.add(name)
+            warnings.warn(f"output.precision = 'half': values of {name!r} beyond +-65504 (half's range) are written as inf "
+                          f"(first at frame {self._writing_frame})", stacklevel=2)
         if n == 0:
             return Vt.HalfArray() if ncomp == 1 else Vt.Vec3hArray()
         return Vt.HalfArray.FromNumpy(h) if ncomp == 1 else Vt.Vec3hArray.FromNumpy(h)
