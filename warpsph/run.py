@@ -218,7 +218,8 @@ class Runner:
         for pf in sim._plugin_fields:
             if pf.primvar is not None:
                 arrays[pf.primvar] = f[pf.name]
-        return {name: arrays[name] for name in arrays if name in sim.scene.output.primvars}
+        wanted = sim.scene.output.primvars
+        return arrays if "all" in wanted else {name: arrays[name] for name in arrays if name in wanted}
 
     def _write_usd_frame(self, writer, frame: int, f: dict, arrays: dict) -> None:
         sim = self.sim

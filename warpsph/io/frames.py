@@ -13,6 +13,7 @@ whole files. Every array the USD gets goes in (docs/formats.md):
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 from xml.etree import ElementTree
@@ -193,13 +194,10 @@ class FrameFilesWriter:
 
 def clear_frame_files(folder, stem: str) -> None:
     """Remove `<stem>.NNNN.vtp|ply` and private files from `folder` (the frames of a run --overwrite replaces)."""
-    folder = Path(folder)
-    for fmt in FRAME_FORMATS:
-        for p in folder.glob(f"{stem}.[0-9][0-9][0-9][0-9]*.{fmt}"):
-            if p.name[len(stem) + 1:-len(fmt) - 1].isdigit():
-                _unlink(p)
-    for p in folder.glob(f"{PRIVATE_PREFIX}*"):
-        _unlink(p)
+    frame_name = re.compile(re.escape(stem) + r"\.[0-9]{4,}\.(" + "|".join(FRAME_FORMATS) + ")")
+    for p in Path(folder).iterdir():
+        if frame_name.fullmatch(p.name) or p.name.startswith(PRIVATE_PREFIX):
+            _unlink(p)
 
 
 def _write_bytes(path: Path, data: bytes) -> None:

@@ -273,7 +273,7 @@ class OutputConfig:
     color_by: str = "none"
     color_max: float = 0.0
     formats: tuple = ("usd",)
-    primvars: tuple = FLUID_PRIMVARS  # resolved: "all" -> every name of primvar_names
+    primvars: tuple = ("all",)  # load_scene resolves "all" to every name of primvar_names
     precision: str = "float"
     surface: dict = field(default_factory=lambda: defaults(SURFACE))
 
