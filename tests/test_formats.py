@@ -299,3 +299,14 @@ def test_half_overflow_warns_once_and_writes_inf(tmp_path):
     stage = Usd.Stage.Open(str(tmp_path / "o.usda"))
     p = np.asarray(stage.GetPrimAtPath("/World/Fluid").GetAttribute("primvars:pressure").Get(1), dtype=np.float64)
     assert p[0] == 1.0 and np.isinf(p[1]) and p[2] == 2000.0
+
+
+def test_python_api_writes_the_scene_formats(tmp_path):
+    import warpsph
+
+    scene = warpsph.load_scene(TINY_2D, overrides=['output.formats=["usd", "vtp"]', 'output.primvars=["pressure"]'])
+    summary = warpsph.Simulation(scene, device="auto").run(output=tmp_path / "api.usdc")
+    assert summary.frames == 3 and summary.frame_files == 3 and summary.frames_dir == str(tmp_path / "api.frames")
+    d = read_vtp(tmp_path / "api.frames" / "api.0002.vtp")
+    assert list(d["point_data"]) == ["pressure", "id"]
+    np.testing.assert_array_equal(d["point_data"]["pressure"], usd_arrays(tmp_path / "api.usdc", 2)[2]["pressure"])

@@ -139,6 +139,7 @@ CASES = {
     "format_unknown": ({}, ["--format", "usd,obj"], ["--format", "obj"]),
     "format_without_usd": ({}, ["--format", "vtp"], ["--format", "usd"]),
     "format_repeated": ({}, ["--format", "usd,vtp,vtp"], ["--format", "repeated"]),
+    "resume_missing_with_frames": ({}, ["--format", "usd,vtp", "--resume", "{dir}/nope.npz"], ["nope.npz", "checkpoint"]),
     "frames_folder_is_a_file_overwrite": ({"out.frames": "x"}, ["--format", "usd,vtp", "--overwrite"], ["out.frames", "file"]),
     # --- meshes and obstacles (3D)
     "obstacle_in_2d": ({"s.toml": GOOD + '\n[[obstacles]]\nprimitive = "box"\nsize = [0.1, 0.1, 0.1]\n'}, [], ["s.toml", "obstacles"]),
