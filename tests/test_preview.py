@@ -65,7 +65,7 @@ def test_preview_command_particles_and_surface(lattice_block, write_particles, t
 @pytest.mark.parametrize("argv, message", [
     (["--frame", "9"], "--frame: no frame 9.0 (the file has frames 0 to 1)"),
     (["--surface"], "--surface: no surface mesh"),
-    (["-o", "{tmp}/x.jpg"], "--output: the output must end in .png"),
+    (["-o", "{tmp}/x.jpg"], "--output: the output must end in .png, .gif or .mp4"),
 ])
 def test_preview_errors(lattice_block, write_particles, tmp_path, capsys, argv, message):
     run = write_particles(tmp_path / "run.usdc", [(lattice_block(3), np.zeros((27, 3)))] * 2, walls=False)
@@ -89,3 +89,94 @@ def test_version_and_scene_list(capsys):
     assert "splash_3d" in names and "dam_break" in names
     assert all("/" not in line.split()[0] and len(line.split()) > 3 for line in lines)  # names + descriptions
     assert any(line.startswith("dam_break ") and "3D dam break benchmark" in line for line in lines)  # its first comment line
+
+
+def _moving_block(lattice_block, write_particles, path, frames=3, **kw):
+    """A 4^3 block falling 0.05 m per frame inside the tank: a run whose frames differ."""
+    pos = lattice_block(4, origin=(0.1, 0.15, 0.1))
+    return write_particles(path, [(pos - [0, 0.05 * k, 0], np.zeros_like(pos)) for k in range(frames)], **kw)
+
+
+def test_preview_gif_frames_size_and_motion(lattice_block, write_particles, tmp_path, capsys):
+    pytest.importorskip("PIL")
+    from PIL import Image
+
+    run = _moving_block(lattice_block, write_particles, tmp_path / "run.usdc", frames=4)
+    assert main(["preview", str(run), "--frames", "1:3", "--fps", "10", "--width", "160", "--height", "120",
+                 "-o", str(tmp_path / "a.gif")]) == 0
+    out = capsys.readouterr()
+    assert "warpsph: preview: frames 1 to 3 (3 images, up to 64 particles), 160 x 120 at 10 fps" in out.out
+    assert "3/3" in out.err  # the progress bar
+    with Image.open(tmp_path / "a.gif") as gif:
+        assert gif.format == "GIF" and gif.size == (160, 120) and gif.n_frames == 3
+        assert gif.info["duration"] == 100 and gif.info["loop"] == 0
+        images = []
+        for k in range(gif.n_frames):
+            gif.seek(k)
+            images.append(np.asarray(gif.convert("RGB"), dtype=int))
+    for a, b in zip(images, images[1:]):
+        assert (np.abs(a - b).sum(axis=2) > 60).sum() > 50  # the block moved
+    # the camera is the same for every frame: the floor's far corner (top rows) is unchanged
+    assert np.abs(images[0][:10] - images[2][:10]).max() < 40
+    # the block falls: its pixels move down the image frame by frame
+    blue = [((im[..., 2] - im[..., 0]) > 60) for im in images]
+    ys = [np.nonzero(b)[0].mean() for b in blue]
+    assert ys[0] < ys[1] < ys[2]
+    # an existing file is never replaced
+    assert main(["preview", str(run), "-q", "-o", str(tmp_path / "a.gif")]) == 0
+    assert (tmp_path / "a.1.gif").exists() and not capsys.readouterr().out
+    with Image.open(tmp_path / "a.1.gif") as gif:
+        assert gif.n_frames == 4 and gif.size == (640, 480)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.1.gif", "a.gif", "run.usdc"]
+
+
+def test_preview_mp4_is_readable(lattice_block, write_particles, tmp_path, capsys):
+    pytest.importorskip("imageio_ffmpeg")
+    import imageio_ffmpeg
+
+    run = _moving_block(lattice_block, write_particles, tmp_path / "run.usdc", frames=3)
+    assert main(["preview", str(run), "-q", "--width", "160", "--height", "120", "-o", str(tmp_path / "a.mp4")]) == 0
+    data = (tmp_path / "a.mp4").read_bytes()
+    assert data[4:8] == b"ftyp"
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "a.mp4"))
+    meta = next(reader)
+    frames = [np.frombuffer(f, np.uint8).reshape(120, 160, 3).astype(int) for f in reader]
+    assert meta["size"] == (160, 120) and meta["fps"] == 24 and len(frames) == 3
+    assert (np.abs(frames[0] - frames[2]).sum(axis=2) > 60).sum() > 50
+    # odd sizes are padded to even ones (H.264)
+    assert main(["preview", str(run), "-q", "--width", "81", "--height", "61", "--frames", "0:1",
+                 "-o", str(tmp_path / "odd.mp4")]) == 0
+    assert imageio_ffmpeg.count_frames_and_secs(str(tmp_path / "odd.mp4"))[0] == 2
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--frames", "0:1", "-o", "{tmp}/x.png"], "x.png: --output: --frames needs an animation (.gif or .mp4)"),
+    (["--frame", "1", "-o", "{tmp}/x.gif"], "--frame: is for a .png; an animation takes --frames A:B"),
+    (["--frames", "5:7", "-o", "{tmp}/x.gif"], "--frames: no frame in '5:7' (the file has frames 0 to 1)"),
+    (["--surface", "-o", "{tmp}/x.mp4"], "--surface: no surface mesh"),
+    (["-o", "{tmp}/x.webm"], "--output: the output must end in .png, .gif or .mp4"),
+])
+def test_preview_animation_errors(lattice_block, write_particles, tmp_path, capsys, argv, message):
+    run = write_particles(tmp_path / "run.usdc", [(lattice_block(3), np.zeros((27, 3)))] * 2, walls=False)
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    assert main(["preview", str(run), "-q", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("warpsph: error: ") and err.count("\n") == 1 and message in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.usdc"]
+
+
+@pytest.mark.parametrize("suffix, module, message", [
+    (".gif", "PIL", 'a GIF needs Pillow: pip install "warpsph[preview]"'),
+    (".mp4", "imageio_ffmpeg", 'an MP4 needs ffmpeg (imageio-ffmpeg): pip install "warpsph[preview]"'),
+])
+def test_preview_animation_without_the_extra(lattice_block, write_particles, tmp_path, capsys, monkeypatch,
+                                             suffix, module, message):
+    import sys
+
+    monkeypatch.setitem(sys.modules, module, None)  # import fails as if not installed
+    monkeypatch.setenv("PATH", str(tmp_path / "nothing"))  # and no system ffmpeg
+    run = write_particles(tmp_path / "run.usdc", [(lattice_block(3), np.zeros((27, 3)))] * 2, walls=False)
+    assert main(["preview", str(run), "-o", str(tmp_path / f"x{suffix}")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"warpsph: error: {tmp_path / f'x{suffix}'}: --output: {message}\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.usdc"]

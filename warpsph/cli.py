@@ -100,10 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_preview_parser(sub) -> None:
-    pre = sub.add_parser("preview", help="render one frame of a run to a PNG (Warp kernels, CPU or CUDA)")
+    pre = sub.add_parser("preview", help="render one frame of a run to a PNG, or frames to a GIF/MP4 (Warp kernels, CPU or CUDA)")
     pre.add_argument("input", metavar="RUN.usdc", help="particle file, or with --surface the surface layer of `warpsph surface`")
-    pre.add_argument("--output", "-o", required=True, help="image file (.png)")
-    pre.add_argument("--frame", type=float, metavar="N", help="frame number (default: the last frame)")
+    pre.add_argument("--output", "-o", required=True, help="image file (.png), or animation (.gif, .mp4; the 'preview' extra)")
+    pre.add_argument("--frame", type=float, metavar="N", help="frame number of a .png (default: the last frame)")
+    pre.add_argument("--frames", metavar="A:B", help="frame numbers A to B of a .gif/.mp4, both included (either may be left out; default: all)")
+    pre.add_argument("--fps", type=_positive_float("--fps"), help="frames per second of a .gif/.mp4 (default: the run's)")
     pre.add_argument("--surface", action="store_true", help="render the surface mesh instead of the particles")
     pre.add_argument("--width", type=_positive_int("--width"), default=640, help="image width in pixels (default 640)")
     pre.add_argument("--height", type=_positive_int("--height"), default=480, help="image height in pixels (default 480)")
@@ -113,11 +115,17 @@ def _add_preview_parser(sub) -> None:
 
 
 def cmd_preview(args) -> int:
+    from .io.animation import ANIMATION_SUFFIXES
     from .io.preview import render_file
 
     out = Path(args.output)
+    if out.suffix.lower() in ANIMATION_SUFFIXES:
+        return _preview_animation(args, out)
     if out.suffix.lower() != ".png":
-        raise _output_error(out, "the output must end in .png")
+        raise _output_error(out, "the output must end in .png, .gif or .mp4")
+    for flag, value in (("--frames", args.frames), ("--fps", args.fps)):
+        if value is not None:
+            raise _output_error(out, f"{flag} needs an animation (.gif or .mp4); a .png is one frame (--frame N)")
     outputs = reserve_file(out, overwrite=args.overwrite)
     try:
         summary = render_file(args.input, outputs.usd, frame=args.frame, surface=args.surface,
@@ -128,6 +136,37 @@ def cmd_preview(args) -> int:
         what = f"{summary.triangles} triangles" if args.surface else f"{summary.particles} particles"
         print(f"warpsph: preview: frame {summary.frame:g}, {what}, {args.width} x {args.height} in "
               f"{summary.seconds:.2f} s; wrote {outputs.usd}")
+    return 0
+
+
+def _preview_animation(args, out: Path) -> int:
+    """`warpsph preview RUN.usdc --frames A:B -o X.gif|X.mp4`: one image per frame, one camera, a progress bar."""
+    from .io.animation import check_writer
+    from .io.preview import render_animation
+    from .io.surface import SurfaceError, open_particles, parse_frames
+
+    if args.frame is not None:
+        raise SurfaceError(args.input, "--frame", "is for a .png; an animation takes --frames A:B")
+    check_writer(out)
+    frames = parse_frames(args.frames, open_particles(args.input).times, args.input)
+    outputs = reserve_file(out, overwrite=args.overwrite)
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(frames), unit="frame", file=sys.stderr, dynamic_ncols=True)
+    try:
+        summary = render_animation(args.input, outputs.usd, frames=frames, surface=args.surface, width=args.width,
+                                   height=args.height, fps=args.fps, device=args.device,
+                                   progress=bar.update if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
+        outputs.release_unused()
+    if not args.quiet:
+        what = f"up to {summary.triangles} triangles" if args.surface else f"up to {summary.particles} particles"
+        print(f"warpsph: preview: frames {summary.frames[0]:g} to {summary.frames[-1]:g} ({len(summary.frames)} images, "
+              f"{what}), {args.width} x {args.height} at {summary.fps:g} fps in {summary.seconds:.2f} s; wrote {outputs.usd}")
     return 0
 
 

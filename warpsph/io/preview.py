@@ -250,6 +250,68 @@ def _mesh_at(mesh, t):
     return v, np.array(tris, np.int64).reshape(-1, 3), None
 
 
+def _surface_mesh(stage, path):
+    """The first Mesh named *Surface under /World (a surface layer's), or SurfaceError."""
+    from pxr import Usd, UsdGeom
+
+    from .surface import SurfaceError
+
+    for prim in Usd.PrimRange(stage.GetPrimAtPath("/World")):
+        if prim.IsA(UsdGeom.Mesh) and prim.GetName().endswith("Surface"):
+            return UsdGeom.Mesh(prim)
+    raise SurfaceError(path, "--surface", "no surface mesh (render the output of `warpsph surface RUN.usdc`)")
+
+
+def framing_box(particles, times, positions=None):
+    """(lo, hi), 3 numbers each [m]: the walls and obstacles at every frame of `times`, and the fluid
+    (`positions`, one (N, 3) array per frame; None: read from `particles`) padded by the particle radius."""
+    from pxr import Usd, UsdGeom
+
+    stage = particles.stage
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for k, t in enumerate(times):
+        cache = UsdGeom.BBoxCache(Usd.TimeCode(t), [UsdGeom.Tokens.default_, UsdGeom.Tokens.render])
+        for scope in ("/World/Walls", "/World/Obstacles"):
+            prim = stage.GetPrimAtPath(scope)
+            if prim:
+                box = cache.ComputeWorldBound(prim).ComputeAlignedRange()
+                if not box.IsEmpty():
+                    lo, hi = np.minimum(lo, box.GetMin()), np.maximum(hi, box.GetMax())
+        pos = positions[k] if positions is not None else particles.frame(t)[0]
+        if len(pos):
+            lo = np.minimum(lo, pos.min(axis=0) - particles.radius)
+            hi = np.maximum(hi, pos.max(axis=0) + particles.radius)
+    if not np.all(np.isfinite(lo)):
+        lo, hi = np.zeros(3), np.ones(3)
+    if particles.dimension == 2:
+        lo[2], hi[2] = min(lo[2], -particles.radius), max(hi[2], particles.radius)
+    return lo, hi
+
+
+def _particle_colors(particles, t, count):
+    """The fluid's displayColor at frame t, (count, 3) or (1, 3) in [0, 1]; None when it has none that fits."""
+    from pxr import Usd, UsdGeom
+
+    pv = UsdGeom.PrimvarsAPI(particles.fluid).GetPrimvar("displayColor")
+    if pv:
+        c = pv.GetAttr().Get(Usd.TimeCode(t))
+        if c is not None and len(c) in (1, count):
+            return np.array(c, np.float32).reshape(-1, 3)
+    return None
+
+
+def render_frame(particles, t, camera, lo, hi, *, surface_mesh=None, device="cpu"):
+    """(image (height, width, 3) uint8, particle count, triangle count) of frame t: the particles, or
+    the `surface_mesh` (a UsdGeom.Mesh) when one is given."""
+    pos, _ = particles.frame(t)
+    kw = dict(floor_y=float(lo[1]), lo=lo, hi=hi, device=device)
+    if surface_mesh is not None:
+        v, tri, n = _mesh_at(surface_mesh, t)
+        return render(camera, vertices=v, triangles=tri, normals=n, **kw), len(pos), len(tri)
+    colors = _particle_colors(particles, t, len(pos))
+    return render(camera, positions=pos, radius=particles.radius, colors=colors, **kw), len(pos), 0
+
+
 @dataclass
 class PreviewSummary:
     """What render_file drew: the frame, particle and triangle counts, the seconds it took."""
@@ -260,64 +322,71 @@ class PreviewSummary:
     seconds: float
 
 
+def _open_run(path, surface):
+    """(ParticleFile, surface UsdGeom.Mesh or None) of `path`; SurfaceError when it has no frames."""
+    from .surface import SurfaceError, open_particles
+
+    particles = open_particles(path)
+    if not particles.times:
+        raise SurfaceError(path, "/World", "the file holds no frames")
+    return particles, (_surface_mesh(particles.stage, path) if surface else None)
+
+
 def render_file(path, output, *, frame=None, surface=False, width=640, height=480, device="cpu") -> PreviewSummary:
     """Render frame `frame` (a frame number; None: the last) of the USD file `path` to the PNG `output`:
     the particles, or with `surface` the first Mesh named *Surface under /World (`path` is then a
     surface layer, `warpsph surface`'s output). The camera frames the walls, obstacles and the fluid."""
     import time
 
-    from pxr import Usd, UsdGeom
-
-    from .surface import SurfaceError, open_particles
+    from .surface import SurfaceError
 
     t0 = time.perf_counter()
-    particles = open_particles(path)
-    stage = particles.stage
+    particles, surf = _open_run(path, surface)
     times = particles.times
-    if not times:
-        raise SurfaceError(path, "/World", "the file holds no frames")
     t = times[-1] if frame is None else float(frame)
     if t not in times:
         raise SurfaceError(path, "--frame", f"no frame {frame} (the file has frames {times[0]:g} to {times[-1]:g})")
-    pos, _ = particles.frame(t)
-    surf = None
-    if surface:
-        for prim in Usd.PrimRange(stage.GetPrimAtPath("/World")):
-            if prim.IsA(UsdGeom.Mesh) and prim.GetName().endswith("Surface"):
-                surf = UsdGeom.Mesh(prim)
-                break
-        if surf is None:
-            raise SurfaceError(path, "--surface", "no surface mesh (render the output of `warpsph surface RUN.usdc`)")
-    cache = UsdGeom.BBoxCache(Usd.TimeCode(t), [UsdGeom.Tokens.default_, UsdGeom.Tokens.render])
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
-    for scope in ("/World/Walls", "/World/Obstacles"):
-        prim = stage.GetPrimAtPath(scope)
-        if prim:
-            box = cache.ComputeWorldBound(prim).ComputeAlignedRange()
-            if not box.IsEmpty():
-                lo, hi = np.minimum(lo, box.GetMin()), np.maximum(hi, box.GetMax())
-    if len(pos):
-        lo = np.minimum(lo, pos.min(axis=0) - particles.radius)
-        hi = np.maximum(hi, pos.max(axis=0) + particles.radius)
-    if not np.all(np.isfinite(lo)):
-        lo, hi = np.zeros(3), np.ones(3)
-    if particles.dimension == 2:
-        lo[2], hi[2] = min(lo[2], -particles.radius), max(hi[2], particles.radius)
+    lo, hi = framing_box(particles, [t])
     camera = default_camera(lo, hi, width, height)
-    kw = dict(floor_y=float(lo[1]), lo=lo, hi=hi, device=device)
-    tris = 0
-    if surf is not None:
-        v, tri, n = _mesh_at(surf, t)
-        tris = len(tri)
-        image = render(camera, vertices=v, triangles=tri, normals=n, **kw)
-    else:
-        colors = None
-        pv = UsdGeom.PrimvarsAPI(particles.fluid).GetPrimvar("displayColor")
-        if pv:
-            c = pv.GetAttr().Get(Usd.TimeCode(t))
-            if c is not None and len(c) in (1, len(pos)):
-                colors = np.array(c, np.float32).reshape(-1, 3)
-        image = render(camera, positions=pos, radius=particles.radius, colors=colors, **kw)
+    image, count, tris = render_frame(particles, t, camera, lo, hi, surface_mesh=surf, device=device)
     write_png(output, image)
-    return PreviewSummary(t, len(pos), tris, time.perf_counter() - t0)
+    return PreviewSummary(t, count, tris, time.perf_counter() - t0)
+
+
+@dataclass
+class AnimationSummary:
+    """What render_animation drew: the frame numbers, the largest particle and triangle counts, frames
+    per second of the file, the seconds it took."""
+
+    frames: list
+    particles: int
+    triangles: int
+    fps: float
+    seconds: float
+
+
+def render_animation(path, output, *, frames=None, surface=False, width=640, height=480, fps=None,
+                     device="cpu", progress=None) -> AnimationSummary:
+    """Render the frames `frames` (frame numbers; None: all) of `path` into the GIF or MP4 `output`
+    (by its suffix; warpsph.io.animation) at `fps` frames per second (None: the run's own rate), from
+    one camera that frames the walls, obstacles and the fluid over every frame of the run.
+    `progress()` is called after each frame."""
+    import time
+
+    from .animation import open_writer
+
+    t0 = time.perf_counter()
+    particles, surf = _open_run(path, surface)
+    frames = list(particles.times if frames is None else frames)
+    rate = float(fps or particles.fps or 24.0)
+    lo, hi = framing_box(particles, particles.times)
+    camera = default_camera(lo, hi, width, height)
+    most_particles = most_triangles = 0
+    with open_writer(output, rate) as writer:
+        for t in frames:
+            image, count, tris = render_frame(particles, t, camera, lo, hi, surface_mesh=surf, device=device)
+            writer.append(image)
+            most_particles, most_triangles = max(most_particles, count), max(most_triangles, tris)
+            if progress is not None:
+                progress()
+    return AnimationSummary(frames, most_particles, most_triangles, rate, time.perf_counter() - t0)
