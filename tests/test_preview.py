@@ -180,3 +180,33 @@ def test_preview_animation_without_the_extra(lattice_block, write_particles, tmp
     err = capsys.readouterr().err
     assert err == f"warpsph: error: {tmp_path / f'x{suffix}'}: --output: {message}\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.usdc"]
+
+
+def test_preview_draws_obstacles_where_they_move(lattice_block, tmp_path):
+    """A grey plate obstacle moved by its time-sampled transform: grey pixels follow it, frame by frame."""
+    from warpsph.io.preview import _particle_colors, framing_box, render_frame
+    from warpsph.io.surface import open_particles
+    from warpsph.io.usd import UsdWriter
+
+    pos = lattice_block(3, origin=(0.02, 0.0, 0.02))
+    plate = np.array([[0.1, 0.0, 0.1], [0.2, 0.0, 0.1], [0.2, 0.0, 0.2], [0.1, 0.0, 0.2]]) + [0, 0.05, 0]
+    with UsdWriter(tmp_path / "run.usdc", fps=24, dimension=3, particle_radius=0.01) as w:
+        w.add_mesh_obstacle("Plate", plate, [[0, 2, 1], [0, 3, 2]], inside=False)
+        for k in range(2):
+            w.set_obstacle_transform("Plate", k, np.array([[1, 0, 0, 0], [0, 1, 0, 0.1 * k], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+            w.write_frame(k, positions=pos, velocities=np.zeros_like(pos), ids=np.arange(len(pos)))
+    particles = open_particles(tmp_path / "run.usdc")
+    lo, hi = framing_box(particles, particles.times)
+    assert hi[1] >= 0.15 - 1e-6  # the plate's highest pose is in the frame
+    cam = default_camera(lo, hi, 160, 120)
+    rows = []
+    colors = _particle_colors(particles, 0.0, len(pos))
+    bare = render(cam, floor_y=float(lo[1]), lo=lo, hi=hi, positions=pos, radius=0.01, colors=colors).astype(int)
+    for t in particles.times:
+        img = render_frame(particles, t, cam, lo, hi)[0].astype(int)
+        plate_px = np.any(img != bare, axis=2)  # what the obstacle changed
+        grey = plate_px & (np.abs(img[..., 0] - img[..., 2]) < 30)
+        assert ((img[..., 2] - img[..., 0]) > 60).sum() > 20 and grey.sum() > 0.9 * plate_px.sum()
+        rows.append(np.nonzero(plate_px)[0])
+    assert len(rows[0]) > 100 and len(rows[1]) > 100
+    assert rows[1].mean() < rows[0].mean() - 5  # lifted by 0.1 m: higher up in the image

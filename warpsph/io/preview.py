@@ -1,8 +1,8 @@
 """Quick preview images of a run: Warp kernels, no renderer dependency (same code on CPU and CUDA).
 
 Particles are splatted as shaded spheres (a depth pass with ``wp.atomic_min``, then a shading pass
-that colours the pixels whose depth a particle won), the surface mesh is ray-cast (``wp.Mesh``,
-``wp.mesh_query_ray``, vertex normals interpolated). Both stand on a checkered floor at the bottom
+that colours the pixels whose depth a particle won), the surface mesh and the obstacles (opaque grey)
+are ray-cast (``wp.Mesh``, ``wp.mesh_query_ray``, vertex normals interpolated). Both stand on a checkered floor at the bottom
 of the scene, from a default camera that frames the walls, obstacles and fluid (looking down at
 about 30 degrees, 40 degrees vertical field of view). Images are written as 8-bit RGB PNG by
 :func:`write_png` (zlib + struct).
@@ -132,10 +132,11 @@ def _splat(pos: wp.array(dtype=wp.vec3), colors: wp.array(dtype=wp.vec3), radius
 
 
 @wp.kernel
-def _raycast(mesh: wp.uint64, normals: wp.array(dtype=wp.vec3), tint: wp.vec3,
+def _raycast(mesh: wp.uint64, normals: wp.array(dtype=wp.vec3), tint: wp.vec3, see_through: float,
              eye: wp.vec3, f: wp.vec3, r: wp.vec3, u: wp.vec3, focal: float, w: int, h: int, light: wp.vec3,
              depth: wp.array(dtype=float), color: wp.array(dtype=wp.vec3)):
-    """The nearest surface hit per pixel, shaded (Lambert, specular, a Fresnel-like rim) over what is behind."""
+    """The nearest surface hit per pixel, shaded (Lambert, specular, a Fresnel-like rim) over what is behind
+    (`see_through` of it shows where the surface faces the camera: 0.25 water, 0 solid)."""
     tid = wp.tid()
     d = _ray_dir(tid % w, tid // w, w, h, f, r, u, focal)
     q = wp.mesh_query_ray(mesh, eye, d, 1.0e6)
@@ -156,7 +157,7 @@ def _raycast(mesh: wp.uint64, normals: wp.array(dtype=wp.vec3), tint: wp.vec3,
     rim = wp.pow(1.0 - wp.abs(wp.dot(n, d)), 3.0)
     behind = color[tid]
     lit = tint * (0.35 + 0.65 * lam)
-    color[tid] = wp.lerp(lit, behind, 0.25 * (1.0 - rim)) + wp.vec3(0.5 * spec + 0.25 * rim)
+    color[tid] = wp.lerp(lit, behind, see_through * (1.0 - rim)) + wp.vec3(0.5 * spec + 0.25 * rim)
     depth[tid] = z
 
 
@@ -168,10 +169,22 @@ def _vertex_normals(v, t):
     return (n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)).astype(np.float32)
 
 
+def _draw_mesh(vertices, triangles, normals, tint, see_through, cam, light, depth, color, device):
+    """Ray-cast one triangle mesh (vertices (M, 3) [m], triangles (K, 3), normals (M, 3) or None) into the image."""
+    v = np.asarray(vertices, np.float32).reshape(-1, 3)
+    t = np.asarray(triangles, np.int32).reshape(-1, 3)
+    n = _vertex_normals(v, t) if normals is None or len(normals) != len(v) else np.asarray(normals, np.float32)
+    mesh = wp.Mesh(points=wp.array(v, dtype=wp.vec3, device=device), indices=wp.array(t.reshape(-1), dtype=int, device=device))
+    nrm = wp.array(n, dtype=wp.vec3, device=device)
+    wp.launch(_raycast, cam[-1] * cam[-2], inputs=[mesh.id, nrm, wp.vec3(*tint), float(see_through), *cam, light, depth, color],
+              device=device)
+
+
 def render(camera: Camera, *, floor_y: float, lo, hi, positions=None, radius: float = 0.0, colors=None,
-           vertices=None, triangles=None, normals=None, device="cpu") -> np.ndarray:
+           vertices=None, triangles=None, normals=None, solids=None, device="cpu") -> np.ndarray:
     """An image (height, width, 3) uint8: particles (positions (N, 3) [m], radius [m], colors (N, 3) or
-    (1, 3) in [0, 1]) and/or a triangle mesh (vertices (M, 3), triangles (K, 3), vertex normals (M, 3))."""
+    (1, 3) in [0, 1]) and/or a triangle mesh (vertices (M, 3), triangles (K, 3), vertex normals (M, 3)),
+    with `solids` (vertices, triangles) drawn as opaque grey (the obstacles)."""
     w, h = camera.width, camera.height
     eye, f, r, u = (wp.vec3(*map(float, a)) for a in (camera.eye, camera.forward, camera.right, camera.up))
     light = wp.vec3(*(np.asarray(_LIGHT) / np.linalg.norm(_LIGHT)))
@@ -181,6 +194,8 @@ def render(camera: Camera, *, floor_y: float, lo, hi, positions=None, radius: fl
     tile = max(float(np.max(np.asarray(hi) - np.asarray(lo))) / 10.0, 1e-6)
     cam = (eye, f, r, u, float(camera.focal), w, h)
     wp.launch(_background, w * h, inputs=[*cam, float(floor_y), lo3, hi3, tile, depth, color], device=device)
+    if solids is not None and len(solids[1]):
+        _draw_mesh(solids[0], solids[1], None, (0.62, 0.6, 0.56), 0.0, cam, light, depth, color, device)
     if positions is not None and len(positions):
         pos = wp.array(np.asarray(positions, np.float32).reshape(-1, 3), dtype=wp.vec3, device=device)
         c = np.asarray(colors if colors is not None else [(0.2, 0.5, 0.95)], np.float32).reshape(-1, 3)
@@ -188,12 +203,7 @@ def render(camera: Camera, *, floor_y: float, lo, hi, positions=None, radius: fl
         for shade in (0, 1):
             wp.launch(_splat, len(pos), inputs=[pos, col, float(radius), shade, *cam, light, depth, color], device=device)
     if vertices is not None and triangles is not None and len(triangles):
-        v = np.asarray(vertices, np.float32).reshape(-1, 3)
-        t = np.asarray(triangles, np.int32).reshape(-1, 3)
-        n = _vertex_normals(v, t) if normals is None or len(normals) != len(v) else np.asarray(normals, np.float32)
-        mesh = wp.Mesh(points=wp.array(v, dtype=wp.vec3, device=device), indices=wp.array(t.reshape(-1), dtype=int, device=device))
-        nrm = wp.array(n, dtype=wp.vec3, device=device)
-        wp.launch(_raycast, w * h, inputs=[mesh.id, nrm, wp.vec3(0.35, 0.6, 0.9), *cam, light, depth, color], device=device)
+        _draw_mesh(vertices, triangles, normals, (0.35, 0.6, 0.9), 0.25, cam, light, depth, color, device)
     img = color.numpy().reshape(h, w, 3)
     return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
@@ -288,6 +298,30 @@ def framing_box(particles, times, positions=None):
     return lo, hi
 
 
+def _obstacle_triangles(stage, t):
+    """(vertices (M, 3) [m], triangles (K, 3)): every Mesh under /World/Obstacles at frame t, in world space."""
+    from pxr import Usd, UsdGeom
+
+    scope = stage.GetPrimAtPath("/World/Obstacles")
+    verts, tris, offset = [], [], 0
+    if not scope:
+        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64)
+    xforms = UsdGeom.XformCache(Usd.TimeCode(t))
+    for prim in Usd.PrimRange(scope):
+        if not prim.IsA(UsdGeom.Mesh):
+            continue
+        v, tri, _ = _mesh_at(UsdGeom.Mesh(prim), t)
+        if not len(tri):
+            continue
+        m = np.array(xforms.GetLocalToWorldTransform(prim), np.float64)  # row vectors: p' = [p 1] m
+        verts.append(v @ m[:3, :3] + m[3, :3])
+        tris.append(tri + offset)
+        offset += len(v)
+    if not verts:
+        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64)
+    return np.concatenate(verts).astype(np.float32), np.concatenate(tris)
+
+
 def _particle_colors(particles, t, count):
     """The fluid's displayColor at frame t, (count, 3) or (1, 3) in [0, 1]; None when it has none that fits."""
     from pxr import Usd, UsdGeom
@@ -301,10 +335,10 @@ def _particle_colors(particles, t, count):
 
 
 def render_frame(particles, t, camera, lo, hi, *, surface_mesh=None, device="cpu"):
-    """(image (height, width, 3) uint8, particle count, triangle count) of frame t: the particles, or
-    the `surface_mesh` (a UsdGeom.Mesh) when one is given."""
+    """(image (height, width, 3) uint8, particle count, triangle count) of frame t: the obstacles, and the
+    particles or the `surface_mesh` (a UsdGeom.Mesh) when one is given."""
     pos, _ = particles.frame(t)
-    kw = dict(floor_y=float(lo[1]), lo=lo, hi=hi, device=device)
+    kw = dict(floor_y=float(lo[1]), lo=lo, hi=hi, solids=_obstacle_triangles(particles.stage, t), device=device)
     if surface_mesh is not None:
         v, tri, n = _mesh_at(surface_mesh, t)
         return render(camera, vertices=v, triangles=tri, normals=n, **kw), len(pos), len(tri)
