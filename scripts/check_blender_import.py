@@ -3,7 +3,8 @@
 
 For each file (a particle file of `warpsph run`, a surface layer of `warpsph surface`), in an empty
 scene: bpy.ops.wm.usd_import, then every object with its type, its data (vertex / point / face
-counts at two frames), its modifiers (a Mesh Sequence Cache for animated meshes; animated points),
+counts at two frames), its modifiers (a Mesh Sequence Cache for animated meshes and points), its constraints (a
+Transform Cache for time-sampled transforms, with the world rotation at those frames),
 and every material with its Principled BSDF inputs (Base Color, Alpha, IOR, Roughness) as Blender
 converted them from UsdPreviewSurface. Needs bpy (Blender as a Python module; PyPI wheels for CPython
 3.11, e.g. `python3.11 -m venv /tmp/bpyvenv && /tmp/bpyvenv/bin/pip install bpy`); warpsph itself
@@ -14,10 +15,11 @@ is not imported.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
-import bpy
+bpy = None  # Blender's module, imported by main() after the arguments (--help works without it)
 
 
 def _fmt(value) -> str:
@@ -41,6 +43,19 @@ def _counts(obj, frame: int) -> str:
     return ""
 
 
+def _world_rotation(obj, frame: int):
+    """The object's evaluated world rotation at `frame`, XYZ Euler angles [degrees]."""
+    bpy.context.scene.frame_set(frame)
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    return [math.degrees(a) for a in ev.matrix_world.to_euler()]
+
+
+def _world_location(obj, frame: int):
+    """The object's evaluated world location at `frame` [Blender units, m]."""
+    bpy.context.scene.frame_set(frame)
+    return tuple(obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world.translation)
+
+
 def describe_objects(frames) -> None:
     """Print every object of the scene: type, data counts at `frames`, modifiers, materials."""
     for obj in sorted(bpy.data.objects, key=lambda o: o.name):
@@ -56,8 +71,15 @@ def describe_objects(frames) -> None:
             elif m.type == "NODES" and m.node_group is not None:
                 extra = f" node group {m.node_group.name!r}"
             print(f"    modifier {m.name!r}: {m.type}{extra}")
+        for c in obj.constraints:
+            extra = f" cache file {c.cache_file.filepath!r}, object path {c.object_path!r}" if c.type == "TRANSFORM_CACHE" else ""
+            print(f"    constraint {c.name!r}: {c.type}{extra}")
         if obj.animation_data is not None and obj.animation_data.action is not None:
             print(f"    animation: action {obj.animation_data.action.name!r}")
+        if obj.constraints or (obj.animation_data is not None and obj.animation_data.action is not None):
+            for f in frames:
+                print(f"    frame {f}: world rotation (deg) {_fmt(_world_rotation(obj, f))}, "
+                      f"location {_fmt(_world_location(obj, f))}")
         for slot in getattr(obj, "material_slots", []):
             print(f"    material slot: {slot.material.name if slot.material else None!r}")
 
@@ -65,7 +87,7 @@ def describe_objects(frames) -> None:
 def describe_materials() -> None:
     """Print every material's Principled BSDF inputs (what Blender made of UsdPreviewSurface)."""
     for mat in sorted(bpy.data.materials, key=lambda m: m.name):
-        if not mat.use_nodes or mat.node_tree is None:
+        if mat.node_tree is None:
             print(f"  material {mat.name!r}: no nodes; diffuse {_fmt(mat.diffuse_color)}")
             continue
         bsdfs = [n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED"]
@@ -94,11 +116,24 @@ def import_and_describe(path: Path, frames) -> None:
     describe_materials()
 
 
+def load_blender() -> None:
+    """Import bpy (and mathutils); exit 2 with one line when this Python has no Blender module."""
+    global bpy
+    try:
+        import bpy as _bpy
+    except ImportError as e:
+        print(f"{Path(__file__).name}: needs Blender's bpy module ({e}); e.g. python3.11 -m venv /tmp/bpyvenv && "
+              "/tmp/bpyvenv/bin/pip install bpy", file=sys.stderr)
+        raise SystemExit(2) from None
+    bpy = _bpy
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="+", type=Path, help="warpsph USD files (particle file, surface layer)")
     ap.add_argument("--frames", type=int, nargs="+", default=[1, 20], help="frames to count the data at (default 1 20)")
     args = ap.parse_args(argv)
+    load_blender()
     print(f"Blender {bpy.app.version_string}")
     for path in args.files:
         if not path.is_file():

@@ -7,7 +7,7 @@ previews into one PNG (warpsph.io.preview.read_png / write_png, no other change 
 docs/gallery.md lists each image with the exact commands that made it. The runs' USD files go to
 --work (default: a temporary folder, removed at the end); the images are replaced (--overwrite).
 
-  nice -n 10 python scripts/make_gallery.py            # about 6 minutes on 2 CPU cores
+  nice -n 10 python scripts/make_gallery.py            # about 3 minutes on 2 shared CPU cores
   python scripts/make_gallery.py --only splash         # one section
 
 Needs the 'surface' and 'preview' extras (pysplashsurf; Pillow for the GIF).
@@ -102,15 +102,16 @@ def splash(g: Gallery) -> Entry:
 
 def dam_break(g: Gallery) -> Entry:
     e = Entry("dam_break", "The dam break with an obstacle (scenes/dam_break_obstacle.toml)",
-              "Shortened to 1.5 s and coarsened to r = 40 mm (the scene has r = 25 mm and 3 s) to keep the gallery "
-              "within minutes: the surge has run over the wedge and up the far wall. Frame 45 (t = 1.5 s).")
+              "Shortened to 1 s and coarsened to r = 40 mm (the scene has r = 25 mm and 3 s) to keep the gallery "
+              "within minutes: 1,728 particles. Frame 27 (t = 0.9 s): the surge parts round the wedge. Particles "
+              "coloured by speed (0 to 4 m/s), and the surface.")
     run = g.work / "dam_break_obstacle.usdc"
-    g.warpsph(e, "run", "scenes/dam_break_obstacle.toml", "-o", str(run), "--end-time", "1.5",
+    g.warpsph(e, "run", "scenes/dam_break_obstacle.toml", "-o", str(run), "--end-time", "1.0",
               "--set", "simulation.particle_radius=0.04", "--set", 'output.color_by="speed"',
               "--set", "output.color_max=4.0", "-q", "--overwrite")
-    g.warpsph(e, "surface", str(run), "--frames", "45", "-q", "--overwrite")
-    g.preview(e, run, "dam_break_particles.png", "--frame", "45", "--width", "320", "--height", "240")
-    g.preview(e, g.work / "dam_break_obstacle.surface.usdc", "dam_break_surface.png", "--surface", "--frame", "45",
+    g.warpsph(e, "surface", str(run), "--frames", "27", "-q", "--overwrite")
+    g.preview(e, run, "dam_break_particles.png", "--frame", "27", "--width", "320", "--height", "240")
+    g.preview(e, g.work / "dam_break_obstacle.surface.usdc", "dam_break_surface.png", "--surface", "--frame", "27",
               "--width", "320", "--height", "240")
     return e
 

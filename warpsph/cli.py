@@ -165,7 +165,7 @@ def _preview_animation(args, out: Path) -> int:
         outputs.release_unused()
     if not args.quiet:
         what = f"up to {summary.triangles} triangles" if args.surface else f"up to {summary.particles} particles"
-        print(f"warpsph: preview: frames {summary.frames[0]:g} to {summary.frames[-1]:g} ({len(summary.frames)} images, "
+        print(f"warpsph: preview: frames {summary.frames[0]:g} to {summary.frames[-1]:g} ({len(summary.frames)} image{'s' if len(summary.frames) != 1 else ''}, "
               f"{what}), {args.width} x {args.height} at {summary.fps:g} fps in {summary.seconds:.2f} s; wrote {outputs.usd}")
     return 0
 
