@@ -164,8 +164,9 @@ def _preview_animation(args, out: Path) -> int:
             bar.close()
         outputs.release_unused()
     if not args.quiet:
+        n = len(summary.frames)
         what = f"up to {summary.triangles} triangles" if args.surface else f"up to {summary.particles} particles"
-        print(f"warpsph: preview: frames {summary.frames[0]:g} to {summary.frames[-1]:g} ({len(summary.frames)} image{'s' if len(summary.frames) != 1 else ''}, "
+        print(f"warpsph: preview: frames {summary.frames[0]:g} to {summary.frames[-1]:g} ({n} image{'s' * (n != 1)}, "
               f"{what}), {args.width} x {args.height} at {summary.fps:g} fps in {summary.seconds:.2f} s; wrote {outputs.usd}")
     return 0
 
