@@ -68,6 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
     run.add_argument("--overwrite", action="store_true", help="replace an existing output file instead of choosing a new name")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    run.add_argument("--surface", action="store_true", help="also reconstruct the surface mesh of every frame during the run into "
+                     "<output stem>.surface.usdc (as `warpsph surface`; 3D, the 'surface' extra; output.surface.during_run)")
     run.add_argument("--checkpoint-every", type=_positive_int("--checkpoint-every"), metavar="K",
                      help="save <output>.checkpoint.npz after every K frames and at the end (replaced each time)")
     run.add_argument("--resume", metavar="FILE", help="continue the run saved in checkpoint FILE (same scene): "
@@ -171,6 +173,7 @@ class Outputs:
     csv: Path | None
     created: tuple = ()
     notice: str = ""  # "warpsph: x exists; writing x.1 instead ...", said once the run has started
+    surface: Path | None = None  # the surface layer of `warpsph run --surface`, reserved with the others
 
     def release_unused(self) -> None:
         """Remove the reserved files that are still the empty placeholders created for this run."""
@@ -202,13 +205,15 @@ def _create_exclusive(path: Path):
     return st.st_dev, st.st_ino
 
 
-def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs:
+def reserve_outputs(requested: str | None, scene, *, overwrite: bool, surface: bool = False) -> Outputs:
     """The output USD and its diagnostics CSV, reserved together before anything is built: both names
     are created empty with O_EXCL, so an existing file is never replaced and two runs started together
     never share a name. If either exists, the next free pair `name.N` is taken and a line says so.
     With `overwrite`, the requested names are used as they are (not directories). Stale private files of
-    killed runs of these names are removed first."""
+    killed runs of these names are removed first. `surface`: the surface layer <name>.surface.usdc is
+    reserved with them (a third name of the same `name.N`)."""
     from .diagnostics import diagnostics_path
+    from .io.surface import surface_output_path
     from .io.usd import remove_stale_private_files
 
     if requested is not None and not requested.strip():
@@ -227,16 +232,22 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
     except OSError as e:
         raise _output_error(text, f"cannot create the folder {path.parent}: {e.strerror}") from None
     remove_stale_private_files(path)
+    if surface:
+        remove_stale_private_files(surface_output_path(path))
     want_csv = scene.output.diagnostics
     if overwrite:
         csv = diagnostics_path(path) if want_csv else None
         if csv is not None and csv.is_dir():
             raise _output_error(csv, "the diagnostics file is a directory")
-        return Outputs(path, csv)
+        srf = surface_output_path(path) if surface else None
+        if srf is not None and srf.is_dir():
+            raise _output_error(srf, "the surface file is a directory")
+        return Outputs(path, csv, surface=srf)
     for k in range(10000):
         usd = path if k == 0 else path.with_name(f"{path.stem}.{k}{path.suffix}")
         csv = diagnostics_path(usd) if want_csv else None
-        if usd.with_name(usd.name + ".clips").exists():
+        srf = surface_output_path(usd) if surface else None
+        if any(p.with_name(p.name + ".clips").exists() for p in (usd, srf) if p is not None):
             continue  # the frames of a killed run's file of this name (or of one being written)
         usd_id = _create_exclusive(usd)
         if usd_id is None:
@@ -245,13 +256,19 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
         if csv_id is None:
             Outputs(usd, None, ((usd, usd_id),)).release_unused()
             continue
+        srf_id = _create_exclusive(srf) if srf is not None else ()
+        if srf_id is None:
+            Outputs(usd, None, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ())).release_unused()
+            continue
         notice = ""
         if k:
-            first = [path] + ([diagnostics_path(path)] if csv is not None else [])
+            first = [path] + ([diagnostics_path(path)] if csv is not None else []) + ([surface_output_path(path)] if srf else [])
             existing = [str(p) for p in first if p.exists()] or [str(path)]
             notice = (f"warpsph: {' and '.join(existing)} {'exist' if len(existing) > 1 else 'exists'}; writing {usd}"
-                      + (f" and {csv}" if csv is not None else "") + " instead (--overwrite replaces it)")
-        return Outputs(usd, csv, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()), notice)
+                      + (f" and {csv}" if csv is not None else "") + (f" and {srf}" if srf is not None else "")
+                      + " instead (--overwrite replaces it)")
+        created = ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()) + (((srf, srf_id),) if srf is not None else ())
+        return Outputs(usd, csv, created, notice, surface=srf)
     raise _output_error(text, "no free name: name.1 to name.9999 exist")
 
 
@@ -364,14 +381,19 @@ def _format_dict(d: dict, prefix: str = "") -> str:
 
 def cmd_run(args) -> int:
     scene = _load(args)
-    outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite)
+    surface = args.surface or bool(scene.output.surface.get("during_run"))
+    if surface:  # before any file or the simulation: 3D and pysplashsurf
+        from .io.surface import require_surface
+
+        require_surface(scene.path, scene.simulation.dimension, "--surface" if args.surface else "output.surface.during_run")
+    outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite, surface=surface)
     try:
-        return _run(args, scene, outputs.usd, outputs.notice)
+        return _run(args, scene, outputs.usd, outputs.notice, surface=outputs.surface or False)
     finally:
         outputs.release_unused()  # a run that failed before its first frame leaves no file
 
 
-def _run(args, scene, output: Path, notice: str = "") -> int:
+def _run(args, scene, output: Path, notice: str = "", surface=False) -> int:
     from .simulation import Simulation
 
     sim = Simulation(scene, device=args.device, graph=args.graph)
@@ -399,13 +421,14 @@ def _run(args, scene, output: Path, notice: str = "") -> int:
                 bar.set_postfix_str(f"{s.model.fluid_count} particles{removed}, {rate:.1f} steps/s", refresh=False)
 
     try:
-        summary = sim.run(output=output, progress=progress, checkpoint_every=args.checkpoint_every)
+        summary = sim.run(output=output, progress=progress, checkpoint_every=args.checkpoint_every, surface=surface)
     finally:
         if bar is not None:
             bar.close()
     if summary.interrupted and args.quiet:
         print(f"warpsph: interrupted by {interrupts.signal_name(summary.signal)}: wrote {summary.frames} frames to "
-              f"{summary.output}" + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else ""),
+              f"{summary.output}" + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else "")
+              + (f", {summary.surface_frames} surface frames to {summary.surface}" if summary.surface else ""),
               file=sys.stderr)
     if not args.quiet:
         status = f"interrupted by {interrupts.signal_name(summary.signal)}" if summary.interrupted else "done"
@@ -416,7 +439,9 @@ def _run(args, scene, output: Path, notice: str = "") -> int:
               + (f", {summary.removed} particles removed for leaving the domain" if summary.removed else "") + "\n"
               f"warpsph: wrote {summary.frames} frames to {summary.output}"
               + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else "")
-              + (f"; checkpoint {summary.checkpoint_path}" if summary.checkpoints else ""))
+              + (f"; checkpoint {summary.checkpoint_path}" if summary.checkpoints else "")
+              + (f"\nwarpsph: surface: {summary.surface_frames} frames to {summary.surface} "
+                 f"({summary.surface_seconds_per_frame:.3f} s per frame, sublayers {summary.output})" if summary.surface else ""))
     return 128 + summary.signal if summary.interrupted else 0
 
 

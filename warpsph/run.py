@@ -40,14 +40,21 @@ class RunSummary:
     removed: int = 0  # particles removed for leaving the domain
     checkpoints: int = 0
     phase_seconds: dict = field(default_factory=dict)
+    surface: str | None = None  # the surface layer written during the run (`surface=`), if any
+    surface_frames: int = 0
+    surface_seconds: float = 0.0  # reconstruction + save, all frames [s]
+
+    @property
+    def surface_seconds_per_frame(self) -> float:
+        return self.surface_seconds / max(self.surface_frames, 1)
 
 
 def run_simulation(sim, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
                    progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
-                   checkpoint=None) -> RunSummary:
+                   checkpoint=None, surface=None) -> RunSummary:
     """`Simulation.run` (its docstring says what the arguments do): a `Runner` for `sim`, run once."""
     return Runner(sim).run(end_time, output, fps=fps, ascii=ascii, progress=progress, diagnostics=diagnostics,
-                           checkpoint_every=checkpoint_every, checkpoint=checkpoint)
+                           checkpoint_every=checkpoint_every, checkpoint=checkpoint, surface=surface)
 
 
 class Runner:
@@ -55,10 +62,11 @@ class Runner:
 
     def __init__(self, sim):
         self.sim = sim
+        self.surface_writer = None  # io.surface.SurfaceWriter of `run(surface=...)`
 
     def run(self, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
             progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
-            checkpoint=None) -> RunSummary:
+            checkpoint=None, surface=None) -> RunSummary:
         """See `Simulation.run`."""
         sim = self.sim
         end = float(end_time if end_time is not None else sim.config.end_time)
@@ -71,7 +79,10 @@ class Runner:
                 raise WarpsphError("--checkpoint-every: needs an output (the checkpoint is written beside it)")
             checkpoint = Path(checkpoint) if checkpoint is not None else Path(output).with_suffix(".checkpoint.npz")
             summary.checkpoint_path = str(checkpoint)
+        surface = self._surface_path(surface, output)  # checked before any file is created
         writer, diag_writer = self._open_outputs(output, fps, ascii, diagnostics, summary)
+        if surface is not None:
+            self._open_surface(surface, output, fps, writer, diag_writer, summary)
         wall0 = _time.perf_counter()
         frame = int(round(sim.time * fps))
         first_frame = frame
@@ -112,6 +123,8 @@ class Runner:
             summary.mean_divergence_iterations = total_d / max(summary.steps, 1)
             summary.phase_seconds = dict(sim.timers.seconds)
         if failure is not None:
+            if summary.surface and failure.filename is not None and Path(failure.filename) == Path(summary.surface):
+                raise _output_error(failure, summary.surface, summary.surface_frames) from None
             raise _output_error(failure, output, summary.frames) from None
         return summary
 
@@ -142,6 +155,42 @@ class Runner:
             raise
         return writer, diag_writer
 
+    def _surface_path(self, surface, output):
+        """The surface layer to write during the run, or None: `surface` True (<output stem>.surface.usdc),
+        a path, False, or None (the scene's output.surface.during_run). SurfaceError for a 2D scene, no
+        output or no pysplashsurf."""
+        from .io.surface import SurfaceError, require_surface, surface_output_path
+
+        sim = self.sim
+        key = "--surface"
+        if surface is None:
+            surface, key = bool(sim.scene.output.surface.get("during_run", False)), "output.surface.during_run"
+        if surface is False:
+            return None
+        if output is None:
+            raise SurfaceError(sim.scene.path, key, "needs an output (the surface layer sublayers the particle file)")
+        require_surface(sim.scene.path, sim.model.dimension, key)
+        path = surface_output_path(output) if surface is True else Path(surface)
+        if path.resolve() == Path(output).resolve():
+            raise SurfaceError(path, key, "is the particle file itself")
+        return path
+
+    def _open_surface(self, path, output, fps: float, writer, diag_writer, summary: RunSummary) -> None:
+        """Open the SurfaceWriter beside the particle file; a failure removes every output and raises."""
+        from .io.surface import SurfaceWriter
+
+        sim = self.sim
+        params = {k: v for k, v in sim.scene.output.surface.items() if k != "during_run"}
+        try:
+            self.surface_writer = SurfaceWriter(path, output, fps=fps, fluid_name=writer.fluid_name,
+                                                particle_radius=sim.model.particle_radius, params=params)
+        except BaseException as e:
+            self._discard_outputs(writer, diag_writer, output)
+            if isinstance(e, OSError):
+                raise _output_error(e, path, 0) from None
+            raise
+        summary.surface = str(path)
+
     def _close_outputs(self, writer, diag_writer, summary: RunSummary) -> OSError | None:
         """Close both files (a signal during the close is held, then ends the run as interrupted); a
         run that wrote no frame removes them. Returns the OSError of a close that failed, else None."""
@@ -149,19 +198,40 @@ class Runner:
             with _interrupt_deferred():
                 if summary.frames == 0 and summary.output:
                     self._discard_outputs(writer, diag_writer, summary.output)
+                    self._discard_surface(summary)
                     return
                 try:
                     if writer is not None:
                         writer.close()  # .usdc: the merge of the chunks; on failure the file reads them
                 finally:
-                    if diag_writer is not None:
-                        diag_writer.close()
+                    try:
+                        if diag_writer is not None:
+                            diag_writer.close()
+                    finally:
+                        self._close_surface(summary)
         except KeyboardInterrupt as e:
             summary.interrupted = True
             summary.signal = summary.signal or getattr(e, "signum", signal.SIGINT)
         except OSError as e:  # e.g. no room for the merge: every frame stays readable through the clips
             return e
         return None
+
+    def _close_surface(self, summary: RunSummary) -> None:
+        """Close the surface layer (its merge), or remove it when it holds no frame."""
+        sw = self.surface_writer
+        if sw is None:
+            return
+        if sw.frames_written == 0:
+            self._discard_surface(summary)
+            return
+        self.surface_writer = None
+        sw.close()
+
+    def _discard_surface(self, summary: RunSummary) -> None:
+        sw, self.surface_writer = self.surface_writer, None
+        if sw is not None:
+            sw.discard()
+            summary.surface = None
 
     @staticmethod
     def _discard_outputs(writer, diag_writer, output) -> None:
@@ -197,23 +267,38 @@ class Runner:
 
     def _emit_frame(self, frame: int, writer, diag_writer, summary: RunSummary) -> None:
         sim = self.sim
-        with sim.timers.phase("output"), _interrupt_deferred():
-            d, f = sim.record_frame(frame)
-            summary.max_density_error = max(summary.max_density_error, d["max_density_error"])
-            if diag_writer is not None:
-                diag_writer.write(d)
+        with _interrupt_deferred():
+            with sim.timers.phase("output"):
+                d, f = sim.record_frame(frame)
+                summary.max_density_error = max(summary.max_density_error, d["max_density_error"])
+                if diag_writer is not None:
+                    diag_writer.write(d)
+                if writer is not None:
+                    try:
+                        self._write_usd_frame(writer, frame, f)
+                    except OSError:
+                        if diag_writer is not None:
+                            diag_writer.drop_last()  # the CSV keeps one row per frame in the USD
+                        raise
+                    summary.frames += 1
             if writer is not None:
-                try:
-                    self._write_usd_frame(writer, frame, f)
-                except OSError:
-                    if diag_writer is not None:
-                        diag_writer.drop_last()  # the CSV keeps one row per frame in the USD
-                    raise
-                summary.frames += 1
+                self._write_surface_frame(frame, f, summary)
         if d["max_density_error"] > sim.config.max_density_error_abort and sim.step_count > 0:
             raise SimulationError(f"max density error {100 * d['max_density_error']:.1f} % exceeds "
                                   f"simulation.max_density_error_abort = {100 * sim.config.max_density_error_abort:.1f} %; "
                                   f"the run blew up (try a smaller dt_max or cfl)", step=sim.step_count, time=sim.time)
+
+
+    def _write_surface_frame(self, frame: int, f: dict, summary: RunSummary) -> None:
+        """Reconstruct and save the surface of the frame just written (after the particle frame, so the
+        surface layer never holds a frame the particle file lacks)."""
+        sw = self.surface_writer
+        if sw is None:
+            return
+        with self.sim.timers.phase("surface"):
+            sw.write_surface(frame, f["position"], f["velocity"])
+        summary.surface_frames += 1
+        summary.surface_seconds += sw.seconds[-1]
 
 
 def _remove(path) -> None:

@@ -327,7 +327,7 @@ class Simulation:
     # --- running ------------------------------------------------------------------------------
     def run(self, end_time: float | None = None, output=None, *, fps: float | None = None, ascii: bool | None = None,
             progress=None, diagnostics: bool | None = None, checkpoint_every: int | None = None,
-            checkpoint=None) -> RunSummary:
+            checkpoint=None, surface=None) -> RunSummary:
         """Integrate to end_time [s] (scene default), writing a frame every 1/fps s to `output` (.usdc/.usda;
         None: no file; an existing file there is replaced) and the diagnostics CSV beside it. `progress(sim)`
         is called after every step. Ctrl-C (KeyboardInterrupt) ends the run with `interrupted` set and
@@ -336,9 +336,12 @@ class Simulation:
         no frame leaves no file.
         checkpoint_every K: after every K-th frame and the last one save a checkpoint to `checkpoint`
         (default <output>.checkpoint.npz), replaced each time; frames are numbered round(time * fps),
-        so a run resumed from a checkpoint continues the numbers. The loop and the writers live in run.py."""
+        so a run resumed from a checkpoint continues the numbers. The loop and the writers live in run.py.
+        surface: also reconstruct every frame's surface mesh into a surface layer (io/surface.py) that
+        sublayers `output`: True (<output stem>.surface.usdc), a path (replaced), False, or None (the
+        scene's output.surface.during_run); needs a 3D scene and pysplashsurf (SurfaceError otherwise)."""
         return run_simulation(self, end_time, output, fps=fps, ascii=ascii, progress=progress, diagnostics=diagnostics,
-                              checkpoint_every=checkpoint_every, checkpoint=checkpoint)
+                              checkpoint_every=checkpoint_every, checkpoint=checkpoint, surface=surface)
 
 
 __all__ = ["Simulation", "RunSummary"]

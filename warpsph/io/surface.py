@@ -27,7 +27,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from ..errors import WarpsphError
 from ..params import defaults
-from .usd import bind_material, define_materials, remove_stale_private_files
+from .usd import UsdWriter, bind_material, define_materials, remove_stale_private_files
 
 _seq = itertools.count()
 _SAVE_EVERY = 16  # frames between saves of the private layer (a saved crate layer releases its values)
@@ -241,27 +241,11 @@ def write_surface_layer(particles: ParticleFile, output, *, frames=None, params=
         layer.subLayerPaths = [os.path.relpath(particles.path.resolve(), output.resolve().parent)]
         stage = Usd.Stage.Open(layer)
         stage.SetEditTarget(Usd.EditTarget(layer))
-        stage.SetTimeCodesPerSecond(particles.fps)
-        stage.SetFramesPerSecond(particles.fps)
+        attrs = define_surface_stage(stage, layer, fps=particles.fps, radius=particles.radius,
+                                     particles_path=str(layer.subLayerPaths[0]), mesh_path=surface_prim_path(particles),
+                                     params=params)
         stage.SetStartTimeCode(frames[0] if frames else 0)
         stage.SetEndTimeCode(frames[-1] if frames else 0)
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-        UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-        world = UsdGeom.Xform.Define(stage, "/World")
-        stage.SetDefaultPrim(world.GetPrim())
-        layer.customLayerData = {"warpsph:particleRadius": particles.radius, "warpsph:dimension": 3,
-                                 "warpsph:particles": str(layer.subLayerPaths[0]),
-                                 "warpsph:surface": {k: v for k, v in params.items()}}
-        mesh = UsdGeom.Mesh.Define(stage, surface_prim_path(particles))
-        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-        mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
-        mesh.CreateDoubleSidedAttr(False)
-        mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-        mesh.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.15, 0.45, 0.9)]))
-        attrs = [mesh.CreatePointsAttr(), mesh.CreateFaceVertexCountsAttr(), mesh.CreateFaceVertexIndicesAttr(),
-                 mesh.CreateNormalsAttr(), mesh.CreateVelocitiesAttr(), mesh.CreateExtentAttr()]
-        looks = define_materials(stage)
-        bind_material(mesh.GetPrim(), looks["water"])
         for k, t in enumerate(frames):
             t0 = time.perf_counter()
             pos, vel = particles.frame(t)
@@ -288,24 +272,107 @@ def write_surface_layer(particles: ParticleFile, output, *, frames=None, params=
     return summary
 
 
-def _author(attrs, m: SurfaceMesh, t: float) -> None:
+def define_surface_stage(stage, layer, *, fps, radius, particles_path, mesh_path, params) -> list:
+    """Author the surface layer's stage settings, metadata (customLayerData), materials and the Mesh prim
+    `mesh_path` on `stage` (whose edit target is `layer`); the Mesh's time-sampled attributes, for _author."""
+    stage.SetTimeCodesPerSecond(fps)
+    stage.SetFramesPerSecond(fps)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    world = UsdGeom.Xform.Define(stage, "/World")
+    stage.SetDefaultPrim(world.GetPrim())
+    layer.customLayerData = {"warpsph:particleRadius": float(radius), "warpsph:dimension": 3,
+                             "warpsph:particles": str(particles_path),
+                             "warpsph:surface": {k: v for k, v in params.items()}}
+    mesh = UsdGeom.Mesh.Define(stage, mesh_path)
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+    mesh.CreateDoubleSidedAttr(False)
+    mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    mesh.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.15, 0.45, 0.9)]))
+    attrs = [mesh.CreatePointsAttr(), mesh.CreateFaceVertexCountsAttr(), mesh.CreateFaceVertexIndicesAttr(),
+             mesh.CreateNormalsAttr(), mesh.CreateVelocitiesAttr(), mesh.CreateExtentAttr()]
+    looks = define_materials(stage)
+    bind_material(mesh.GetPrim(), looks["water"])
+    return attrs
+
+
+def _set_sample(attr, value, t) -> None:
+    attr.Set(value, Usd.TimeCode(t))
+
+
+def _author(attrs, m: SurfaceMesh, t: float, set_sample=_set_sample) -> None:
+    """Author mesh `m` at time t on the Mesh attributes of define_surface_stage; `set_sample(attr, value, t)`
+    writes one sample (SurfaceWriter: into the current chunk)."""
     points, counts, indices, normals, velocities, extent = attrs
-    tc = Usd.TimeCode(t)
     n = len(m.triangles)
     if len(m.vertices):
-        points.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(m.vertices)), tc)
-        normals.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(m.normals)), tc)
-        velocities.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(m.velocities)), tc)
-        indices.Set(Vt.IntArray.FromNumpy(np.ascontiguousarray(m.triangles.reshape(-1).astype(np.int32))), tc)
-        counts.Set(Vt.IntArray.FromNumpy(np.full(n, 3, np.int32)), tc)
+        set_sample(points, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(m.vertices)), t)
+        set_sample(normals, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(m.normals)), t)
+        set_sample(velocities, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(m.velocities)), t)
+        set_sample(indices, Vt.IntArray.FromNumpy(np.ascontiguousarray(m.triangles.reshape(-1).astype(np.int32))), t)
+        set_sample(counts, Vt.IntArray.FromNumpy(np.full(n, 3, np.int32)), t)
         lo, hi = m.vertices.min(axis=0), m.vertices.max(axis=0)
-        extent.Set(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]), tc)
+        set_sample(extent, Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]), t)
     else:
         for a in (points, normals, velocities):
-            a.Set(Vt.Vec3fArray(), tc)
-        indices.Set(Vt.IntArray(), tc)
-        counts.Set(Vt.IntArray(), tc)
-        extent.Set(Vt.Vec3fArray([Gf.Vec3f(0.0), Gf.Vec3f(0.0)]), tc)
+            set_sample(a, Vt.Vec3fArray(), t)
+        set_sample(indices, Vt.IntArray(), t)
+        set_sample(counts, Vt.IntArray(), t)
+        set_sample(extent, Vt.Vec3fArray([Gf.Vec3f(0.0), Gf.Vec3f(0.0)]), t)
+
+
+def surface_output_path(particle_output) -> pathlib.Path:
+    """The surface layer's name beside a particle file: RUN.usdc -> RUN.surface.usdc (any USD suffix)."""
+    p = pathlib.Path(particle_output)
+    return p.with_name(f"{p.stem}.surface.usdc")
+
+
+def require_surface(path, dimension: int, key: str = "--surface") -> None:
+    """SurfaceError unless a run of `dimension` can write surfaces here (3D, pysplashsurf installed)."""
+    if int(dimension) != 3:
+        raise SurfaceError(path, key, "surface meshes need a 3D scene")
+    _pysplashsurf(path)
+
+
+class SurfaceWriter(UsdWriter):
+    """The surface layer of a run, written frame by frame while it runs (`warpsph run --surface`): the
+    layer format of write_surface_layer (it sublayers the particle file `particles`), saved and published
+    after every frame by the particle writer's machinery (io/usd_publish.py: value-clip chunks in
+    `<path>.clips/`, clip set "surface", merged at close), so an interrupted or failed run leaves every
+    surface frame written so far readable. `.usdc`/`.usd` (crate) only."""
+
+    _clip_set = "surface"
+
+    def __init__(self, path, particles, *, fps: float, fluid_name: str, particle_radius: float, params=None):
+        path = pathlib.Path(path)
+        self._params = {**default_params(), **(params or {})}
+        self._extra_sublayers = (os.path.relpath(pathlib.Path(particles).resolve(), path.resolve().parent),)
+        self._mesh_name = f"{fluid_name}Surface"
+        self.seconds = []  # per frame: reconstruction + save [s]
+        self.triangles = []
+        super().__init__(path, fps=fps, dimension=3, fluid_name=fluid_name, particle_radius=particle_radius, ascii=False)
+
+    def _build_stage(self):
+        from pxr import Tf
+
+        self._surface_attrs = define_surface_stage(
+            self._stage, self._layer, fps=self.fps, radius=self.particle_radius, particles_path=self._extra_sublayers[0],
+            mesh_path=f"/World/{Tf.MakeValidIdentifier(self._mesh_name)}", params=self._params)
+        self._stage.SetStartTimeCode(0)
+        self._stage.SetEndTimeCode(0)
+
+    def write_surface(self, frame: int, positions, velocities) -> SurfaceMesh:
+        """Reconstruct the surface of one frame's particles (N, 3) [m, m/s] and save it at `frame`."""
+        self._check_open()
+        t0 = time.perf_counter()
+        m = reconstruct(positions, velocities, self.particle_radius, self._params, path=self.path)
+        _author(self._surface_attrs, m, frame, self._set)
+        nbytes = 36 * len(m.vertices) + 16 * len(m.triangles)
+        self._save_frame(int(frame), nbytes, nbytes)
+        self.seconds.append(time.perf_counter() - t0)
+        self.triangles.append(len(m.triangles))
+        return m
 
 
 def read_surface(path, frame=None):
@@ -325,5 +392,5 @@ def read_surface(path, frame=None):
     raise OSError(f"{path}: no surface mesh under /World")
 
 
-__all__ = ["SurfaceMesh", "SurfaceError", "reconstruct", "write_surface_layer", "open_particles", "parse_frames",
+__all__ = ["SurfaceMesh", "SurfaceError", "SurfaceWriter", "surface_output_path", "require_surface", "reconstruct", "write_surface_layer", "open_particles", "parse_frames",
            "particle_volume", "mesh_volume", "read_surface", "default_params"]

@@ -431,17 +431,22 @@ class UsdWriter(_Publishing):
         for name, (pv, _) in self._primvars.items():
             if name not in pv_values:  # absent this frame: block, so no stale array of the wrong length is held
                 self._set(pv.GetAttr(), Sdf.ValueBlock(), frame)
-        if not self.ascii:
-            self._frame_bytes += sum(4 * len(v) * (3 if n == 3 else 1) for v, n in pv_values.values()) + 36 * n
-            self._chunk_frames += frame not in self._time_set
+        authored = sum(4 * len(v) * (3 if n == 3 else 1) for v, n in pv_values.values()) + 36 * n
+        self._save_frame(frame, authored, sum(np.asarray(a).nbytes for a in (pos, velocities, ids, *(primvars or {}).values())))
 
+    def _save_frame(self, frame: int, authored_bytes: int, input_bytes: int) -> None:
+        """Count the frame whose samples were just authored (`authored_bytes` of arrays; `input_bytes`, the
+        caller's arrays, size the free-space check), save and publish it."""
+        if not self.ascii:
+            self._frame_bytes += authored_bytes
+            self._chunk_frames += frame not in self._time_set
         if frame not in self._time_set:
             self._time_set.add(frame)
             self._times.append(frame)
             self._frames_written += 1
         self._end = max(self._end, frame)
         self._stage.SetEndTimeCode(self._end)
-        self._next_frame_bytes = sum(np.asarray(a).nbytes for a in (pos, velocities, ids, *(primvars or {}).values()))
+        self._next_frame_bytes = input_bytes
         self._save()
         self._published.add(frame)
 

@@ -344,7 +344,15 @@ def _copy_samples(src, dst, path, keep=None):
 class _Publishing:
     """The saving and publishing methods of :class:`~warpsph.io.usd.UsdWriter` (module docstring): the
     private crate layers and their publishers, the per-frame save with its free-space check, the main
-    layer with its value clips, the merge at close and the removal of the private files."""
+    layer with its value clips, the merge at close and the removal of the private files.
+
+    Two class attributes let another layer reuse it (the surface layer of `warpsph run --surface`,
+    io/surface.py): `_clip_set`, the name of the value-clip set on /World (distinct names keep two
+    writers' clips apart on a stage that sublayers both files), and `_extra_sublayers`, layer paths
+    (relative to `path`'s folder) that the main layer and the merged file sublayer after the static one."""
+
+    _clip_set = "default"
+    _extra_sublayers = ()
 
     def _new_crate(self, name, published=None):
         """A crate layer in <path>.clips/ with its publisher (published as <name>.usdc there by default)."""
@@ -470,9 +478,9 @@ class _Publishing:
             if key != "subLayers":
                 main.pseudoRoot.SetInfo(key, src.GetInfo(key))
         rel = f"./{self._clips_dir.name}/"
-        static = rel + self._static.published.name
-        if list(main.subLayerPaths) != [static]:
-            main.subLayerPaths = [static]
+        sublayers = [rel + self._static.published.name, *self._extra_sublayers]
+        if list(main.subLayerPaths) != sublayers:
+            main.subLayerPaths = sublayers
         if self._chunks and self._times:
             first, last = float(min(self._times)), float(self._end)
             clips = {"assetPaths": Sdf.AssetPathArray([Sdf.AssetPath(rel + name) for _, name in self._chunks]),
@@ -480,7 +488,7 @@ class _Publishing:
                      "times": Vt.Vec2dArray([Gf.Vec2d(first, first), Gf.Vec2d(last, last)]),
                      "primPath": "/World"}
             world = main.GetPrimAtPath("/World") or Sdf.CreatePrimInLayer(main, "/World")
-            world.SetInfo("clips", {"default": clips})
+            world.SetInfo("clips", {self._clip_set: clips})
         # small (no samples): exported whole to a private name and renamed, so it leaves no garbage
         if not main.Export(str(self._main_tmp)):
             _silent_unlink(self._main_tmp)
@@ -502,6 +510,8 @@ class _Publishing:
         if merged is None:
             raise OSError(f"cannot create USD working file {work}")
         merged.TransferContent(self._layer)
+        if self._extra_sublayers:
+            merged.subLayerPaths = list(self._extra_sublayers)
         if published_only:
             merged.endTimeCode = float(max(self._published))
         frames = pending = 0

@@ -152,6 +152,7 @@ SURFACE = (
     Param("iso_threshold", "float", 0.6, 0.01, 2.0, "1", "colour-field level of the surface (1 = the rest density)"),
     Param("smoothing_iterations", "int", 0, 0, 500, "", "weighted Laplacian mesh smoothing passes (0 = none)"),
     Param("decimate", "bool", False, doc="remove marching-cubes 'barnacles' (barnacle decimation) before smoothing"),
+    Param("during_run", "bool", False, doc="`warpsph run` also writes `<output stem>.surface.usdc`, frame by frame (as `--surface`; 3D)"),
 )
 """[output.surface]: the surface reconstruction of `warpsph surface` (pysplashsurf). The defaults give a
 watertight mesh within 10 % of the particles' volume N (2r)^3 (tests/test_surface.py)."""
