@@ -210,3 +210,54 @@ def test_surface_table_is_validated(tmp_path, capsys):
     scene.write_text(BLOCK_SCENE.replace("cube_size = 0.8", "cube = 0.5"))
     assert main(["info", str(scene)]) == 2
     assert "output.surface" in capsys.readouterr().err
+
+
+SETTLED_TANK = """
+[simulation]
+dimension = 3
+particle_radius = 0.01
+end_time = 0.6
+fps = 5
+[fluid]
+viscosity = 0.01
+[[fluid_blocks]]
+min = [0.0, 0.0, 0.0]
+max = [0.12, 0.08, 0.12]
+[[walls]]
+name = "Tank"
+min = [0.0, 0.0, 0.0]
+max = [0.12, 0.2, 0.12]
+faces = ["-x", "+x", "-y", "-z", "+z"]
+"""
+
+
+def test_exported_walls_are_where_the_resting_fluid_stops(tmp_path):
+    """Convention (docs/surfaces.md): a box wall is exported at the plane that resting fluid spheres of
+    radius r touch, 1.6 r from its first boundary layer towards the fluid (0.6 r beyond the scene's plane
+    for one layer in 3D), not at the scene's plane. In a settled small 3D tank (144 particles, 0.6 s): no
+    fluid sphere (centre +- r) crosses an exported plane by more than 0.1 r, the wall row comes within
+    0.35 r of each one (the planes are not just pushed away), and the default surface mesh, reconstructed
+    during the run, crosses none of them by more than 0.05 r."""
+    from warpsph.boundary.lattice import exported_wall_shift
+    from warpsph.scene import load_scene
+    from warpsph.simulation import Simulation
+
+    (tmp_path / "tank.toml").write_text(SETTLED_TANK)
+    sim = Simulation(load_scene(tmp_path / "tank.toml"), device="cpu")
+    summary = sim.run(output=tmp_path / "tank.usdc", surface=True)
+    assert summary.surface_frames == 4
+    shift = exported_wall_shift(2 * R, 1, 3)
+    assert shift == pytest.approx(0.596 * R, abs=0.005 * R)
+    stage = Usd.Stage.Open(str(tmp_path / "tank.surface.usdc"))
+    lo, hi = (np.array(v) for v in UsdGeom.Mesh(stage.GetPrimAtPath("/World/Walls/Tank")).GetExtentAttr().Get())
+    np.testing.assert_allclose(lo, [-shift, -shift, -shift], atol=1e-7)
+    np.testing.assert_allclose(hi[[0, 2]], [0.12 + shift, 0.12 + shift], atol=1e-7)
+    pos = np.array(UsdGeom.Points(stage.GetPrimAtPath("/World/Fluid")).GetPointsAttr().Get(3), dtype=np.float64)
+    speed = np.linalg.norm(np.array(UsdGeom.Points(stage.GetPrimAtPath("/World/Fluid")).GetVelocitiesAttr().Get(3)), axis=1)
+    assert speed.max() < 0.05  # at rest
+    mesh = np.array(UsdGeom.Mesh(stage.GetPrimAtPath("/World/FluidSurface")).GetPointsAttr().Get(3), dtype=np.float64)
+    for axis, side, plane in [(0, -1, lo[0]), (0, 1, hi[0]), (1, -1, lo[1]), (2, -1, lo[2]), (2, 1, hi[2])]:
+        beyond_spheres = side * (pos[:, axis] - plane) + R  # how far each sphere reaches past the plane
+        assert beyond_spheres.max() <= 0.1 * R, (axis, side, beyond_spheres.max() / R)
+        assert beyond_spheres.max() >= -0.35 * R, (axis, side, beyond_spheres.max() / R)
+        assert (side * (mesh[:, axis] - plane)).max() <= 0.05 * R, (axis, side)

@@ -322,7 +322,7 @@ class ModelBuilder:
             vel.append(np.tile(np.asarray(wall.velocity, dtype=np.float64), (len(p), 1)))
             noslip.append(np.full(len(p), 1.0 if wall.slip == "no-slip" else 0.0))
             groups.append(BoundaryGroup(wall.name, start, start + len(p), tuple(wall.min), tuple(wall.max), wall.inside,
-                                        tuple(wall.faces), tuple(wall.velocity), wall.slip))
+                                        tuple(wall.faces), tuple(wall.velocity), wall.slip, layers=wall.layers))
             start += len(p)
         for ob, p in zip(self.scene.obstacles, self._obstacle_samples()):
             pos.append(p)

@@ -244,12 +244,19 @@ class Runner:
             _remove(output)
 
     def _write_walls(self, writer) -> None:
+        """Walls and obstacles as meshes; box walls where the resting fluid's spheres touch them
+        (boundary.lattice.exported_box, docs/surfaces.md), not at the scene's planes."""
+        from .boundary.lattice import exported_box, exported_wall_shift
+
         sim = self.sim
+        d, spacing = sim.model.dimension, 2.0 * sim.model.particle_radius
         for g in sim.model.boundary_groups:
             if g.mesh is not None:
                 writer.add_mesh_obstacle(g.name, g.mesh.vertices, g.mesh.faces, inside=g.inside)
             else:
-                writer.add_box_wall(g.name, g.lo, g.hi, inside=g.inside, faces=g.faces, velocity=g.velocity)
+                lo, hi = exported_box(g.lo, g.hi, g.faces, inside=g.inside, dimension=d,
+                                      shift=exported_wall_shift(spacing, g.layers, d))
+                writer.add_box_wall(g.name, lo, hi, inside=g.inside, faces=g.faces, velocity=g.velocity)
         if sim.scene.output.boundary_particles and sim.model.boundary_count:
             writer.add_boundary_points("particles", sim.model.boundary_position.numpy(), 2.0 * sim.model.particle_radius)
 

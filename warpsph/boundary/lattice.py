@@ -41,6 +41,34 @@ def wall_offset(spacing: float, layers: int, dimension: int) -> float:
     return 0.5 * (lo + hi) - 0.5 * spacing
 
 
+REST_LAYER_DISTANCE = 1.6
+"""Settled distance, in particle radii r, of resting fluid particle centres from the first boundary
+layer of a box wall: the lower envelope of the measurements in docs/surfaces.md (1.65 to 1.89 r in 3D
+tanks with 1 or 2 layers, 1.88 to 1.93 r in the 2D hydrostatic tank)."""
+
+
+def exported_wall_shift(spacing: float, layers: int, dimension: int) -> float:
+    """How far [m] beyond a box wall's surface (away from the fluid) the wall is exported: the plane that
+    resting fluid spheres of radius r = spacing / 2 touch, (REST_LAYER_DISTANCE - 1) r from the first
+    boundary layer towards the fluid (that layer sits `wall_offset` beyond the surface)."""
+    return wall_offset(spacing, layers, dimension) - (REST_LAYER_DISTANCE - 1.0) * 0.5 * spacing
+
+
+def exported_box(lo, hi, faces, *, inside: bool, shift: float, dimension: int):
+    """The box [lo, hi] with each listed face moved `shift` [m] away from the fluid: out of a container
+    (inside), into a solid box (never past its centre); (lo, hi) as lists of 3 floats."""
+    lo, hi = [float(v) for v in lo], [float(v) for v in hi]
+    sign = 1.0 if inside else -1.0
+    for a in range(dimension):
+        half = 0.5 * (hi[a] - lo[a])
+        step = sign * (shift if inside else min(shift, half))
+        if f"-{'xyz'[a]}" in faces:
+            lo[a] -= step
+        if f"+{'xyz'[a]}" in faces:
+            hi[a] += step
+    return lo, hi
+
+
 def _axis_points(lo: float, hi: float, spacing: float, layers: int) -> np.ndarray:
     """Cell-centred lattice coordinates covering [lo, hi] extended by `layers` cells on both sides."""
     n = max(1, int(round((hi - lo) / spacing)))

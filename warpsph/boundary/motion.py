@@ -73,6 +73,7 @@ class BoundaryGroup:
     pivot: tuple = (0.0, 0.0, 0.0)
 
     keyframes: tuple = ()  # ((time [s], offset (3,) [m], rotation (3, 3)), ...) relative to the t = 0 pose
+    layers: int = 1  # box walls: boundary particle layers (where the wall is exported: lattice.exported_wall_shift)
 
     @property
     def moving(self) -> bool:
