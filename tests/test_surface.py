@@ -261,3 +261,36 @@ def test_exported_walls_are_where_the_resting_fluid_stops(tmp_path):
         assert beyond_spheres.max() <= 0.1 * R, (axis, side, beyond_spheres.max() / R)
         assert beyond_spheres.max() >= -0.35 * R, (axis, side, beyond_spheres.max() / R)
         assert (side * (mesh[:, axis] - plane)).max() <= 0.05 * R, (axis, side)
+
+
+def test_obstacle_meshes_are_exported_where_the_resting_fluid_stops(tmp_path):
+    """Convention (docs/surfaces.md): resting fluid centres settle at least 1.25 r from an obstacle's
+    sampled surface (measured: 1.24 r min, 1.59 r median around a box), so an obstacle's mesh is exported
+    moved 0.25 r towards the fluid along its mitred vertex normals: a solid box grows by 0.25 r on every
+    side (its faces move exactly that far), its triangles stay the same."""
+    import trimesh
+
+    from warpsph.boundary.mesh import offset_vertices
+    from warpsph.scene import parse_scene
+    from warpsph.simulation import Simulation
+
+    box = trimesh.creation.box(extents=[0.1, 0.2, 0.3])
+    v = offset_vertices(box, 0.01)
+    np.testing.assert_allclose(v.min(axis=0), [-0.06, -0.11, -0.16], atol=1e-12)
+    np.testing.assert_allclose(v.max(axis=0), [0.06, 0.11, 0.16], atol=1e-12)
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
+    assert np.allclose(np.linalg.norm(offset_vertices(ball, -0.01), axis=1), 0.09, atol=1e-4)
+
+    r = 0.02
+    data = {"simulation": {"dimension": 3, "particle_radius": r, "end_time": 0.05, "fps": 20},
+            "fluid": {"viscosity": 0.01}, "fluid_blocks": [{"min": [0, 0, 0], "max": [0.4, 0.12, 0.4]}],
+            "walls": [{"name": "Tank", "min": [0, 0, 0], "max": [0.4, 0.4, 0.4], "faces": ["-x", "+x", "-y", "-z", "+z"]}],
+            "obstacles": [{"name": "Block", "primitive": "box", "size": [0.16, 0.08, 0.16], "translate": [0.2, 0.04, 0.2]}]}
+    sim = Simulation(parse_scene(data), device="cpu")
+    sim.run(output=tmp_path / "block.usdc")
+    stage = Usd.Stage.Open(str(tmp_path / "block.usdc"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Obstacles/Block"))
+    pts = np.array(mesh.GetPointsAttr().Get())
+    np.testing.assert_allclose(pts.min(axis=0), np.array([0.12, 0.0, 0.12]) - 0.25 * r, atol=1e-6)
+    np.testing.assert_allclose(pts.max(axis=0), np.array([0.28, 0.08, 0.28]) + 0.25 * r, atol=1e-6)
+    assert len(mesh.GetFaceVertexCountsAttr().Get()) == 12

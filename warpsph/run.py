@@ -244,15 +244,18 @@ class Runner:
             _remove(output)
 
     def _write_walls(self, writer) -> None:
-        """Walls and obstacles as meshes; box walls where the resting fluid's spheres touch them
-        (boundary.lattice.exported_box, docs/surfaces.md), not at the scene's planes."""
+        """Walls and obstacles as meshes where the resting fluid's spheres touch them, not at the scene's
+        planes and meshes (boundary.lattice.exported_box, boundary.mesh.exported_obstacle_vertices;
+        docs/surfaces.md)."""
         from .boundary.lattice import exported_box, exported_wall_shift
+        from .boundary.mesh import exported_obstacle_vertices
 
         sim = self.sim
         d, spacing = sim.model.dimension, 2.0 * sim.model.particle_radius
         for g in sim.model.boundary_groups:
             if g.mesh is not None:
-                writer.add_mesh_obstacle(g.name, g.mesh.vertices, g.mesh.faces, inside=g.inside)
+                vertices = exported_obstacle_vertices(g.mesh, sim.model.particle_radius, inside=g.inside)
+                writer.add_mesh_obstacle(g.name, vertices, g.mesh.faces, inside=g.inside)
             else:
                 lo, hi = exported_box(g.lo, g.hi, g.faces, inside=g.inside, dimension=d,
                                       shift=exported_wall_shift(spacing, g.layers, d))

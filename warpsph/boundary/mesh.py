@@ -567,6 +567,32 @@ def points_inside(mesh: trimesh.Trimesh, points) -> np.ndarray:
     return out
 
 
+REST_SURFACE_DISTANCE = 1.25
+"""Settled distance, in particle radii r, of resting fluid particle centres from an obstacle's surface
+sampled at the default spacing r with one layer: the lower envelope of the measurement in
+docs/surfaces.md (a box obstacle under 5 cm of water: min 1.24 r, 10th percentile 1.47 r, median 1.59 r)."""
+
+
+def exported_obstacle_vertices(mesh: trimesh.Trimesh, particle_radius: float, *, inside: bool) -> np.ndarray:
+    """Vertices (n, 3) [m] of an obstacle's mesh where it is exported: moved towards the fluid (outward for
+    a solid, inward for a container) by (REST_SURFACE_DISTANCE - 1) r, where resting fluid spheres touch it."""
+    shift = (REST_SURFACE_DISTANCE - 1.0) * float(particle_radius)
+    return offset_vertices(mesh, -shift if inside else shift)
+
+
+def offset_vertices(mesh: trimesh.Trimesh, distance: float) -> np.ndarray:
+    """Vertices (n, 3) [m] moved `distance` [m] along their mitred outward normals (negative: inward), so
+    that every face moves about `distance` (exactly for a box; the sample offsets' mitre, _sample_normals)."""
+    faces = np.asarray(mesh.faces)
+    face_of = np.zeros(len(mesh.vertices), dtype=np.int64)
+    bary = np.zeros((len(mesh.vertices), 3))
+    for k in range(3):  # any face holding the vertex, with the vertex's barycentric coordinate 1
+        face_of[faces[:, k]] = np.arange(len(faces))
+    corner = np.argmax(faces[face_of] == np.arange(len(mesh.vertices))[:, None], axis=1)
+    bary[np.arange(len(mesh.vertices)), corner] = 1.0
+    return np.asarray(mesh.vertices, dtype=np.float64) + distance * _sample_normals(mesh, face_of, bary)
+
+
 SAMPLER_VERSION = 2
 """Bump when `sample_mesh_surface` changes its output: cached samples of older versions are not reused."""
 
