@@ -14,7 +14,7 @@ from pxr import Sdf, Usd, UsdGeom
 
 from warpsph.cli import main
 from warpsph.io import usd_publish
-from warpsph.io.surface import open_particles, reconstruct
+from warpsph.io.surface import SurfaceError, open_particles, reconstruct
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data"
@@ -100,6 +100,11 @@ def test_scene_key_during_run_writes_the_surface_and_api(tiny, capsys):
     assert summary.surface_seconds_per_frame > 0
     assert list(Sdf.Layer.FindOrOpen(str(tiny / "mesh.usdc")).subLayerPaths) == ["b.usdc"]
     assert_matches_particles(tiny / "mesh.usdc", tiny / "b.usdc")
+    (tiny / "c.surface.usdc").write_text("mine")  # surface=True never replaces a file at the derived name
+    sim = Simulation(load_scene(tiny / "tiny.toml", overrides=["simulation.end_time=0.05"]), device="cpu")
+    with pytest.raises(SurfaceError, match="c.surface.usdc: --surface: exists"):
+        sim.run(output=tiny / "c.usdc", surface=True)
+    assert (tiny / "c.surface.usdc").read_text() == "mine" and not (tiny / "c.usdc").exists()
 
 
 def test_2d_scene_is_refused_before_the_run(tiny, capsys):

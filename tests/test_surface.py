@@ -27,6 +27,19 @@ def test_default_parameters_give_a_watertight_mesh_within_10_percent(lattice_blo
     assert len(m.normals) == len(m.vertices) and np.allclose(np.linalg.norm(m.normals, axis=1), 1, atol=1e-3)
 
 
+def test_particles_that_are_not_finite_are_left_out(lattice_block):
+    """A blown-up frame's NaN or inf particles (pysplashsurf panics on them) are left out of the mesh."""
+    pos = lattice_block(6)
+    clean = reconstruct(pos, None, R)
+    bad = np.concatenate([pos, [[np.nan, 0, 0], [0, np.inf, 0]]])
+    vel = np.zeros_like(bad)
+    vel[-3] = np.nan
+    m = reconstruct(bad, vel, R)
+    kept = reconstruct(pos[:-1], None, R)
+    assert len(m.triangles) == len(kept.triangles) and len(clean.triangles) > 0
+    np.testing.assert_allclose(np.sort(m.vertices, axis=0), np.sort(kept.vertices, axis=0), atol=1e-6)
+
+
 def test_velocities_are_interpolated_from_the_particles(lattice_block):
     pos = lattice_block(6)
     vel = np.tile([0.5, -0.25, 0.0], (len(pos), 1))

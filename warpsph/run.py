@@ -156,9 +156,9 @@ class Runner:
         return writer, diag_writer
 
     def _surface_path(self, surface, output):
-        """The surface layer to write during the run, or None: `surface` True (<output stem>.surface.usdc),
-        a path, False, or None (the scene's output.surface.during_run). SurfaceError for a 2D scene, no
-        output or no pysplashsurf."""
+        """The surface layer to write during the run, or None: `surface` True (<output stem>.surface.usdc,
+        never replacing a file there), a path (replaced), False, or None (the scene's
+        output.surface.during_run, as True). SurfaceError for a 2D scene, no output or no pysplashsurf."""
         from .io.surface import SurfaceError, require_surface, surface_output_path
 
         sim = self.sim
@@ -171,6 +171,8 @@ class Runner:
             raise SurfaceError(sim.scene.path, key, "needs an output (the surface layer sublayers the particle file)")
         require_surface(sim.scene.path, sim.model.dimension, key)
         path = surface_output_path(output) if surface is True else Path(surface)
+        if surface is True and path.is_file() and path.stat().st_size > 0:  # an empty file: a CLI reservation
+            raise SurfaceError(path, key, "exists (warpsph run reserves a free name; pass the path to replace it)")
         if path.resolve() == Path(output).resolve():
             raise SurfaceError(path, key, "is the particle file itself")
         return path

@@ -68,11 +68,13 @@ class SurfaceMesh:
 
 def reconstruct(positions, velocities, particle_radius: float, params: dict | None = None, *, path="surface") -> SurfaceMesh:
     """The surface of one frame: positions, velocities (N, 3) [m, m/s], particle radius r [m], `params`
-    an [output.surface] dict (missing keys: defaults). An empty frame gives an empty mesh."""
+    an [output.surface] dict (missing keys: defaults). An empty frame gives an empty mesh; particles whose
+    position or velocity is not finite (a blown-up frame; pysplashsurf panics on them) are left out."""
     p = {**default_params(), **(params or {})}
-    pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 3))
-    vel = np.ascontiguousarray(np.asarray(velocities if velocities is not None else np.zeros_like(pos),
-                                          dtype=np.float64).reshape(-1, 3))
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    vel = np.asarray(velocities if velocities is not None else np.zeros_like(pos), dtype=np.float64).reshape(-1, 3)
+    finite = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
+    pos, vel = np.ascontiguousarray(pos[finite]), np.ascontiguousarray(vel[finite])
     empty = SurfaceMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32), np.zeros((0, 3), np.float32),
                         np.zeros((0, 3), np.float32))
     if len(pos) == 0:

@@ -178,7 +178,8 @@ def reserve_wedge(wedge: Wedge) -> None:
     try:
         for v in wedge.variants:
             name = wedge.output_dir / f"{stem}.{v.index}.{v.scene.output.format}"
-            v.outputs = reserve_outputs(str(name), v.scene, overwrite=False)
+            v.outputs = reserve_outputs(str(name), v.scene, overwrite=False,
+                                        surface=bool(v.scene.output.surface.get("during_run")))  # run.py writes it
             if v.outputs.notice:  # every variant was built and checked before: say it now
                 print(v.outputs.notice, file=sys.stderr)
         wedge.csv = _reserve_csv(wedge.output_dir)
