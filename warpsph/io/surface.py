@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
 
 from ..errors import WarpsphError
 from ..params import defaults
@@ -356,8 +356,6 @@ class SurfaceWriter(UsdWriter):
         super().__init__(path, fps=fps, dimension=3, fluid_name=fluid_name, particle_radius=particle_radius, ascii=False)
 
     def _build_stage(self):
-        from pxr import Tf
-
         self._surface_attrs = define_surface_stage(
             self._stage, self._layer, fps=self.fps, radius=self.particle_radius, particles_path=self._extra_sublayers[0],
             mesh_path=f"/World/{Tf.MakeValidIdentifier(self._mesh_name)}", params=self._params)
