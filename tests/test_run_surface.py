@@ -204,3 +204,22 @@ def test_blow_up_keeps_the_surface_frames(tiny, capsys):
     assert len(lines) == 1 and "max_density_error_abort" in lines[0], lines
     assert_matches_particles(tiny / "run.surface.usdc", tiny / "run.usdc")
     assert sorted(os.listdir(tiny)) == ["run.diagnostics.csv", "run.surface.usdc", "run.usdc", "tiny.toml"]
+
+
+def test_wedge_reserves_the_surface_layer_of_variants_that_write_one(tiny, capsys):
+    """A wedge whose scene sets output.surface.during_run reserves each variant's surface layer with its
+    other files, so a user's file at that name moves the variant to the next free name."""
+    from warpsph import wedge as wedges
+
+    (tiny / "tiny.0.surface.usdc").write_text("mine")
+    plan = wedges.plan_wedge(tiny / "tiny.toml", ["fluid.viscosity=0.001,0.002"], ["output.surface.during_run=true"],
+                             output_dir=tiny)
+    wedges.reserve_wedge(plan)
+    try:
+        assert [v.outputs.surface for v in plan.variants] == [tiny / "tiny.0.1.surface.usdc", tiny / "tiny.1.surface.usdc"]
+        assert [v.outputs.usd for v in plan.variants] == [tiny / "tiny.0.1.usdc", tiny / "tiny.1.usdc"]
+        assert all(v.outputs.surface.stat().st_size == 0 for v in plan.variants)
+    finally:
+        wedges.release(plan)
+    assert (tiny / "tiny.0.surface.usdc").read_text() == "mine"
+    assert not (tiny / "tiny.1.surface.usdc").exists()
