@@ -27,6 +27,19 @@ def test_default_parameters_give_a_watertight_mesh_within_10_percent(lattice_blo
     assert len(m.normals) == len(m.vertices) and np.allclose(np.linalg.norm(m.normals, axis=1), 1, atol=1e-3)
 
 
+def test_particles_that_are_not_finite_are_left_out(lattice_block):
+    """A blown-up frame's NaN or inf particles (pysplashsurf panics on them) are left out of the mesh."""
+    pos = lattice_block(6)
+    clean = reconstruct(pos, None, R)
+    bad = np.concatenate([pos, [[np.nan, 0, 0], [0, np.inf, 0]]])
+    vel = np.zeros_like(bad)
+    vel[-3] = np.nan
+    m = reconstruct(bad, vel, R)
+    kept = reconstruct(pos[:-1], None, R)
+    assert len(m.triangles) == len(kept.triangles) and len(clean.triangles) > 0
+    np.testing.assert_allclose(np.sort(m.vertices, axis=0), np.sort(kept.vertices, axis=0), atol=1e-6)
+
+
 def test_velocities_are_interpolated_from_the_particles(lattice_block):
     pos = lattice_block(6)
     vel = np.tile([0.5, -0.25, 0.0], (len(pos), 1))
@@ -210,3 +223,87 @@ def test_surface_table_is_validated(tmp_path, capsys):
     scene.write_text(BLOCK_SCENE.replace("cube_size = 0.8", "cube = 0.5"))
     assert main(["info", str(scene)]) == 2
     assert "output.surface" in capsys.readouterr().err
+
+
+SETTLED_TANK = """
+[simulation]
+dimension = 3
+particle_radius = 0.01
+end_time = 0.6
+fps = 5
+[fluid]
+viscosity = 0.01
+[[fluid_blocks]]
+min = [0.0, 0.0, 0.0]
+max = [0.12, 0.08, 0.12]
+[[walls]]
+name = "Tank"
+min = [0.0, 0.0, 0.0]
+max = [0.12, 0.2, 0.12]
+faces = ["-x", "+x", "-y", "-z", "+z"]
+"""
+
+
+def test_exported_walls_are_where_the_resting_fluid_stops(tmp_path):
+    """Convention (docs/surfaces.md): a box wall is exported at the plane that resting fluid spheres of
+    radius r touch, 1.6 r from its first boundary layer towards the fluid (0.6 r beyond the scene's plane
+    for one layer in 3D), not at the scene's plane. In a settled small 3D tank (144 particles, 0.6 s): no
+    fluid sphere (centre +- r) crosses an exported plane by more than 0.1 r, the wall row comes within
+    0.35 r of each one (the planes are not just pushed away), and the default surface mesh, reconstructed
+    during the run, crosses none of them by more than 0.05 r."""
+    from warpsph.boundary.lattice import exported_wall_shift
+    from warpsph.scene import load_scene
+    from warpsph.simulation import Simulation
+
+    (tmp_path / "tank.toml").write_text(SETTLED_TANK)
+    sim = Simulation(load_scene(tmp_path / "tank.toml"), device="cpu")
+    summary = sim.run(output=tmp_path / "tank.usdc", surface=True)
+    assert summary.surface_frames == 4
+    shift = exported_wall_shift(2 * R, 1, 3)
+    assert shift == pytest.approx(0.596 * R, abs=0.005 * R)
+    stage = Usd.Stage.Open(str(tmp_path / "tank.surface.usdc"))
+    lo, hi = (np.array(v) for v in UsdGeom.Mesh(stage.GetPrimAtPath("/World/Walls/Tank")).GetExtentAttr().Get())
+    np.testing.assert_allclose(lo, [-shift, -shift, -shift], atol=1e-7)
+    np.testing.assert_allclose(hi[[0, 2]], [0.12 + shift, 0.12 + shift], atol=1e-7)
+    pos = np.array(UsdGeom.Points(stage.GetPrimAtPath("/World/Fluid")).GetPointsAttr().Get(3), dtype=np.float64)
+    speed = np.linalg.norm(np.array(UsdGeom.Points(stage.GetPrimAtPath("/World/Fluid")).GetVelocitiesAttr().Get(3)), axis=1)
+    assert speed.max() < 0.05  # at rest
+    mesh = np.array(UsdGeom.Mesh(stage.GetPrimAtPath("/World/FluidSurface")).GetPointsAttr().Get(3), dtype=np.float64)
+    for axis, side, plane in [(0, -1, lo[0]), (0, 1, hi[0]), (1, -1, lo[1]), (2, -1, lo[2]), (2, 1, hi[2])]:
+        beyond_spheres = side * (pos[:, axis] - plane) + R  # how far each sphere reaches past the plane
+        assert beyond_spheres.max() <= 0.1 * R, (axis, side, beyond_spheres.max() / R)
+        assert beyond_spheres.max() >= -0.35 * R, (axis, side, beyond_spheres.max() / R)
+        assert (side * (mesh[:, axis] - plane)).max() <= 0.05 * R, (axis, side)
+
+
+def test_obstacle_meshes_are_exported_where_the_resting_fluid_stops(tmp_path):
+    """Convention (docs/surfaces.md): resting fluid centres settle at least 1.25 r from an obstacle's
+    sampled surface (measured: 1.24 r min, 1.59 r median around a box), so an obstacle's mesh is exported
+    moved 0.25 r towards the fluid along its mitred vertex normals: a solid box grows by 0.25 r on every
+    side (its faces move exactly that far), its triangles stay the same."""
+    import trimesh
+
+    from warpsph.boundary.mesh import offset_vertices
+    from warpsph.scene import parse_scene
+    from warpsph.simulation import Simulation
+
+    box = trimesh.creation.box(extents=[0.1, 0.2, 0.3])
+    v = offset_vertices(box, 0.01)
+    np.testing.assert_allclose(v.min(axis=0), [-0.06, -0.11, -0.16], atol=1e-12)
+    np.testing.assert_allclose(v.max(axis=0), [0.06, 0.11, 0.16], atol=1e-12)
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
+    assert np.allclose(np.linalg.norm(offset_vertices(ball, -0.01), axis=1), 0.09, atol=1e-4)
+
+    r = 0.02
+    data = {"simulation": {"dimension": 3, "particle_radius": r, "end_time": 0.05, "fps": 20},
+            "fluid": {"viscosity": 0.01}, "fluid_blocks": [{"min": [0, 0, 0], "max": [0.4, 0.12, 0.4]}],
+            "walls": [{"name": "Tank", "min": [0, 0, 0], "max": [0.4, 0.4, 0.4], "faces": ["-x", "+x", "-y", "-z", "+z"]}],
+            "obstacles": [{"name": "Block", "primitive": "box", "size": [0.16, 0.08, 0.16], "translate": [0.2, 0.04, 0.2]}]}
+    sim = Simulation(parse_scene(data), device="cpu")
+    sim.run(output=tmp_path / "block.usdc")
+    stage = Usd.Stage.Open(str(tmp_path / "block.usdc"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Obstacles/Block"))
+    pts = np.array(mesh.GetPointsAttr().Get())
+    np.testing.assert_allclose(pts.min(axis=0), np.array([0.12, 0.0, 0.12]) - 0.25 * r, atol=1e-6)
+    np.testing.assert_allclose(pts.max(axis=0), np.array([0.28, 0.08, 0.28]) + 0.25 * r, atol=1e-6)
+    assert len(mesh.GetFaceVertexCountsAttr().Get()) == 12
