@@ -1,0 +1,70 @@
+"""A fluid at rest stays at rest (issue 14): in hydrostatic balance grad p = rho g and v = 0, whatever dt.
+
+The DFSPH step must reproduce that state: after gravity's kick g dt, the density solve's pressure has to
+cancel it exactly enough that no particle moves. The tolerance tied to the step and the spacing: a density
+solve stopped at its mean tolerance eta (solver.max_density_error) leaves a density error eta rho0, which the
+next step removes by moving particles about eta 2r within max(dt, T) (T = solver.density_relaxation_time), so
+
+    max |v| <= min(1e-3 m/s, eta 2r / max(dt, T))
+
+(1e-3 m/s: the issue's target). scripts/validate_rest.py prints the full figures (dt 1e-5 s to CFL).
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import warpsph.cli
+from warpsph.scene import load_scene
+from warpsph.simulation import Simulation
+
+BOX = Path(__file__).resolve().parent / "data" / "rest_box_2d.toml"
+TARGET = 1e-3  # m/s, issue 14
+ETA = 0.0005  # solver.max_density_error default
+RELAXATION_TIME = 0.001  # s, solver.density_relaxation_time default
+
+
+def rest_tolerance(dt: float, r: float) -> float:
+    """The largest speed a resting fluid may show [m/s] (module docstring)."""
+    return min(TARGET, ETA * 2.0 * r / max(dt, RELAXATION_TIME))
+
+
+def max_speed(sim) -> float:
+    return float(np.linalg.norm(sim.fluid_numpy(refresh=False)["velocity"], axis=1).max())
+
+
+def test_lattice_without_gravity_is_a_rest_state(device):
+    """Without gravity the initial lattice between a floor and a lid (periodic in x, no free surface) is an
+    rest state of the discrete step: 40 steps keep every particle below a tenth of the target (measured:
+    4e-6 m/s, float32 round-off). (This is what the
+    gravity test below builds on: any speed there comes from the balance of pressure and gravity.)"""
+    sim = Simulation(load_scene(BOX, overrides=["simulation.gravity=[0, 0]"]), device=device)
+    for _ in range(40):
+        sim.step()
+    assert max_speed(sim) < 0.1 * TARGET
+
+
+@pytest.mark.xfail(strict=True, reason="open (issue 14): a settled tank keeps a residual motion of a few cm/s at every "
+                   "dt (scripts/validate_rest.py: 0.04-0.07 m/s at r = 0.0125 for dt 1e-3 s and CFL, more at "
+                   "1e-5 s); present with and without side walls and free surface, absent without gravity")
+@pytest.mark.parametrize("dt", [1e-4, 1e-3])
+def test_settled_tank_stays_at_rest(tank_at_rest, dt):
+    """scenes/hydrostatic_2d.toml at r = 0.025 (200 particles), settled 1 s at the adaptive step, then
+    40 steps of fixed dt: max |v| <= rest_tolerance(dt, r)."""
+    sim, r = tank_at_rest
+    peak = 0.0
+    for _ in range(40):
+        sim.step(dt_limit=dt)
+        peak = max(peak, max_speed(sim))
+    assert peak <= rest_tolerance(dt, r), f"max |v| {peak:.2e} m/s > {rest_tolerance(dt, r):.2e} m/s"
+
+
+@pytest.fixture
+def tank_at_rest(device):
+    """(a settled Simulation of scenes/hydrostatic_2d.toml at r = 0.025 m, r)."""
+    r = 0.025
+    scene = load_scene(warpsph.cli.shipped_scenes()["hydrostatic_2d"], overrides=[f"simulation.particle_radius={r}"])
+    sim = Simulation(scene, device=device)
+    while sim.time < 1.0:
+        sim.step()
+    return sim, r
