@@ -78,7 +78,7 @@ def window(sim, dt: float, duration: float, max_steps: int) -> dict:
 
 def report(label: str, f: dict) -> str:
     verdict = "meets" if f["peak"] < TARGET else "misses"
-    return (f"{label:>10}  dt {f['dt']:.2e} s  {f['steps']:5d} steps / {f['time']:.3f} s: max |v| {f['peak']:.2e} m/s "
+    return (f"{label:<10}  dt {f['dt']:.2e} s  {f['steps']:5d} steps / {f['time']:.3f} s: max |v| {f['peak']:.2e} m/s "
             f"(end {f['end']:.2e}, RMS {f['rms']:.2e}), density iterations {f['iterations']:.1f}  [{verdict} {TARGET:g} m/s]")
 
 

@@ -44,9 +44,9 @@ def test_lattice_without_gravity_is_a_rest_state(device):
     assert max_speed(sim) < 0.1 * TARGET
 
 
-@pytest.mark.xfail(strict=True, reason="open (issue 14): a settled tank keeps a residual motion of a few cm/s at every "
-                   "dt (scripts/validate_rest.py: 0.04-0.07 m/s at r = 0.0125 for dt 1e-3 s and CFL, more at "
-                   "1e-5 s); present with and without side walls and free surface, absent without gravity")
+@pytest.mark.xfail(strict=True, reason="open (issue 14): a settled tank keeps a residual motion at every dt (here 0.35 m/s at "
+                   "dt = 1e-4 s and 0.17 m/s at 1e-3 s; scripts/validate_rest.py, docs/validation.md 'Resting tank'): present "
+                   "with and without side walls and free surface, absent without gravity")
 @pytest.mark.parametrize("dt", [1e-4, 1e-3])
 def test_settled_tank_stays_at_rest(tank_at_rest, dt):
     """scenes/hydrostatic_2d.toml at r = 0.025 (200 particles), settled 1 s at the adaptive step, then
