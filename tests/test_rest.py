@@ -7,7 +7,9 @@ next step removes by moving particles about eta 2r within max(dt, T) (T = solver
 
     max |v| <= min(1e-3 m/s, eta 2r / max(dt, T))
 
-(1e-3 m/s: the issue's target). scripts/validate_rest.py prints the full figures (dt 1e-5 s to CFL).
+(1e-3 m/s: the issue's target; at r = 0.025 m and the default eta = 0.0005, T = 1 ms the second bound is
+0.025 m/s for dt <= 1 ms, so the target decides). scripts/validate_rest.py prints the full figures (dt 1e-5 s
+to CFL).
 """
 from pathlib import Path
 
@@ -20,13 +22,13 @@ from warpsph.simulation import Simulation
 
 BOX = Path(__file__).resolve().parent / "data" / "rest_box_2d.toml"
 TARGET = 1e-3  # m/s, issue 14
-ETA = 0.0005  # solver.max_density_error default
-RELAXATION_TIME = 0.001  # s, solver.density_relaxation_time default
 
 
-def rest_tolerance(dt: float, r: float) -> float:
-    """The largest speed a resting fluid may show [m/s] (module docstring)."""
-    return min(TARGET, ETA * 2.0 * r / max(dt, RELAXATION_TIME))
+def rest_tolerance(sim, dt: float, r: float) -> float:
+    """The largest speed a resting fluid may show at step dt [s] and particle radius r [m] (module docstring),
+    with eta and T from sim's solver options."""
+    eta, relaxation_time = sim.solver.options["max_density_error"], sim.solver.options["density_relaxation_time"]
+    return min(TARGET, eta * 2.0 * r / max(dt, relaxation_time))
 
 
 def max_speed(sim) -> float:
@@ -34,7 +36,7 @@ def max_speed(sim) -> float:
 
 
 def test_lattice_without_gravity_is_a_rest_state(device):
-    """Without gravity the initial lattice between a floor and a lid (periodic in x, no free surface) is an
+    """Without gravity the initial lattice between a floor and a lid (periodic in x, no free surface) is a
     rest state of the discrete step: 40 steps keep every particle below a tenth of the target (measured:
     4e-6 m/s, float32 round-off). (This is what the
     gravity test below builds on: any speed there comes from the balance of pressure and gravity.)"""
@@ -50,13 +52,14 @@ def test_lattice_without_gravity_is_a_rest_state(device):
 @pytest.mark.parametrize("dt", [1e-4, 1e-3])
 def test_settled_tank_stays_at_rest(tank_at_rest, dt):
     """scenes/hydrostatic_2d.toml at r = 0.025 (200 particles), settled 1 s at the adaptive step, then
-    40 steps of fixed dt: max |v| <= rest_tolerance(dt, r)."""
+    40 steps of fixed dt: max |v| <= rest_tolerance(sim, dt, r)."""
     sim, r = tank_at_rest
     peak = 0.0
     for _ in range(40):
         sim.step(dt_limit=dt)
         peak = max(peak, max_speed(sim))
-    assert peak <= rest_tolerance(dt, r), f"max |v| {peak:.2e} m/s > {rest_tolerance(dt, r):.2e} m/s"
+    tolerance = rest_tolerance(sim, dt, r)
+    assert peak <= tolerance, f"max |v| {peak:.2e} m/s > {tolerance:.2e} m/s"
 
 
 @pytest.fixture
