@@ -51,6 +51,20 @@ def _positive_int(flag):
     return parse
 
 
+def _format_list(text):
+    """--format: a comma list of usd, vtp, ply (no repeats) -> a list."""
+    names = [t.strip() for t in text.split(",")]
+    for name in names:
+        if name not in ("usd", "vtp", "ply"):
+            raise argparse.ArgumentTypeError(f"--format: unknown format '{name}' in '{text}'; use a comma list of usd, vtp, ply")
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"--format: a format is repeated in '{text}'")
+    if "usd" not in names:
+        raise argparse.ArgumentTypeError(f"--format: '{text}' must include usd (the USD animation is always written; "
+                                         f"vtp and ply go beside it)")
+    return names
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="warpsph", description="SPH fluid simulator on NVIDIA Warp (CPU or CUDA), writing USD animations.")
     from . import __version__
@@ -59,7 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="simulate a scene and write a USD animation")
     run.add_argument("scene", nargs="?", help=f"scene file (.toml); default: the shipped '{DEFAULT_SCENE}' scene")
-    run.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:N")
+    run.add_argument("--device", default="auto", help="Warp device: auto (default: the first CUDA device, else cpu), cpu or cuda:N")
+    run.add_argument("--format", type=_format_list, metavar="usd,vtp,ply", help="files to write (comma list; default: "
+                     "output.formats, usd): the USD animation and per-frame <stem>.frames/<stem>.NNNN.vtp (ParaView) / .ply (Houdini)")
     run.add_argument("--graph", choices=("auto", "on", "off"), default="auto",
                      help="capture the step into a graph and replay it (a CUDA graph on a GPU); auto: on a GPU and for CPU scenes that run on one thread")
     run.add_argument("--output", "-o", help="output .usdc or .usda (default: <scene name>.usdc in the current directory)")
@@ -68,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scene value (repeatable)")
     run.add_argument("--overwrite", action="store_true", help="replace an existing output file instead of choosing a new name")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    run.add_argument("--surface", action="store_true", help="also reconstruct the surface mesh of every frame during the run into "
+                     "<output stem>.surface.usdc (as `warpsph surface`; 3D, the 'surface' extra; output.surface.during_run)")
     run.add_argument("--checkpoint-every", type=_positive_int("--checkpoint-every"), metavar="K",
                      help="save <output>.checkpoint.npz after every K frames and at the end (replaced each time)")
     run.add_argument("--resume", metavar="FILE", help="continue the run saved in checkpoint FILE (same scene): "
@@ -91,8 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="local worker processes (default: what the cores and memory allow; one per GPU with --device cuda)")
     wedge.add_argument("--scheduler", metavar="ADDRESS", help="run on this dask.distributed scheduler (tcp://host:port) "
                        "instead of local processes; needs pip install \"warpsph[cluster]\"")
-    wedge.add_argument("--device", choices=("cpu", "cuda", "auto"), default="cpu",
-                       help="cpu (default; one thread per variant), cuda (one variant per GPU) or auto (cuda where there is a GPU)")
+    wedge.add_argument("--device", choices=("cpu", "cuda", "auto"), default="auto",
+                       help="auto (default: cuda where there is a GPU, else cpu), cpu (one thread per variant) or cuda (one variant per GPU)")
     wedge.add_argument("--contact-sheet", metavar="SHEET.png",
                        help="render every variant's last frame (as `warpsph preview`) into one grid PNG, in variant order")
     wedge.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary table")
@@ -100,34 +118,79 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_preview_parser(sub) -> None:
-    pre = sub.add_parser("preview", help="render one frame of a run to a PNG (Warp kernels, CPU or CUDA)")
+    pre = sub.add_parser("preview", help="render one frame of a run to a PNG, or frames to a GIF/MP4 (Warp kernels, CPU or CUDA)")
     pre.add_argument("input", metavar="RUN.usdc", help="particle file, or with --surface the surface layer of `warpsph surface`")
-    pre.add_argument("--output", "-o", required=True, help="image file (.png)")
-    pre.add_argument("--frame", type=float, metavar="N", help="frame number (default: the last frame)")
+    pre.add_argument("--output", "-o", required=True, help="image file (.png), or animation (.gif, .mp4; the 'preview' extra)")
+    pre.add_argument("--frame", type=float, metavar="N", help="frame number of a .png (default: the last frame)")
+    pre.add_argument("--frames", metavar="A:B", help="frame numbers A to B of a .gif/.mp4, both included (either may be left out; default: all)")
+    pre.add_argument("--fps", type=_positive_float("--fps"), help="frames per second of a .gif/.mp4 (default: the run's)")
     pre.add_argument("--surface", action="store_true", help="render the surface mesh instead of the particles")
     pre.add_argument("--width", type=_positive_int("--width"), default=640, help="image width in pixels (default 640)")
     pre.add_argument("--height", type=_positive_int("--height"), default=480, help="image height in pixels (default 480)")
-    pre.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:N")
+    pre.add_argument("--device", default="auto", help="Warp device: auto (default: the first CUDA device, else cpu), cpu or cuda:N")
     pre.add_argument("--overwrite", action="store_true", help="replace an existing image instead of choosing a new name")
     pre.add_argument("--quiet", "-q", action="store_true", help="no summary line")
 
 
 def cmd_preview(args) -> int:
+    from .io.animation import ANIMATION_SUFFIXES
     from .io.preview import render_file
 
     out = Path(args.output)
+    if out.suffix.lower() in ANIMATION_SUFFIXES:
+        return _preview_animation(args, out)
     if out.suffix.lower() != ".png":
-        raise _output_error(out, "the output must end in .png")
+        raise _output_error(out, "the output must end in .png, .gif or .mp4")
+    for flag, value in (("--frames", args.frames), ("--fps", args.fps)):
+        if value is not None:
+            raise _output_error(out, f"{flag} needs an animation (.gif or .mp4); a .png is one frame (--frame N)")
+    from .warp_runtime import usable_device
+
+    device = usable_device(args.device)
     outputs = reserve_file(out, overwrite=args.overwrite)
     try:
         summary = render_file(args.input, outputs.usd, frame=args.frame, surface=args.surface,
-                              width=args.width, height=args.height, device=args.device)
+                              width=args.width, height=args.height, device=device)
     finally:
         outputs.release_unused()
     if not args.quiet:
         what = f"{summary.triangles} triangles" if args.surface else f"{summary.particles} particles"
         print(f"warpsph: preview: frame {summary.frame:g}, {what}, {args.width} x {args.height} in "
-              f"{summary.seconds:.2f} s; wrote {outputs.usd}")
+              f"{summary.seconds:.2f} s on {device}; wrote {outputs.usd}")
+    return 0
+
+
+def _preview_animation(args, out: Path) -> int:
+    """`warpsph preview RUN.usdc --frames A:B -o X.gif|X.mp4`: one image per frame, one camera, a progress bar."""
+    from .io.animation import check_writer
+    from .io.preview import render_animation
+    from .io.surface import SurfaceError, open_particles, parse_frames
+    from .warp_runtime import usable_device
+
+    device = usable_device(args.device)
+    if args.frame is not None:
+        raise SurfaceError(args.input, "--frame", "is for a .png; an animation takes --frames A:B")
+    check_writer(out)
+    frames = parse_frames(args.frames, open_particles(args.input).times, args.input)
+    outputs = reserve_file(out, overwrite=args.overwrite)
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(frames), unit="frame", file=sys.stderr, dynamic_ncols=True)
+    try:
+        summary = render_animation(args.input, outputs.usd, frames=frames, surface=args.surface, width=args.width,
+                                   height=args.height, fps=args.fps, device=device,
+                                   progress=bar.update if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
+        outputs.release_unused()
+    if not args.quiet:
+        n = len(summary.frames)
+        what = f"up to {summary.triangles} triangles" if args.surface else f"up to {summary.particles} particles"
+        print(f"warpsph: preview: frames {summary.frames[0]:g} to {summary.frames[-1]:g} ({n} image{'s' * (n != 1)}, "
+              f"{what}), {args.width} x {args.height} at {summary.fps:g} fps in {summary.seconds:.2f} s; wrote {outputs.usd}")
     return 0
 
 
@@ -171,9 +234,17 @@ class Outputs:
     csv: Path | None
     created: tuple = ()
     notice: str = ""  # "warpsph: x exists; writing x.1 instead ...", said once the run has started
+    frames: Path | None = None  # the folder of the per-frame files (io/frames.py), made for this run if reserved
+    surface: Path | None = None  # the surface layer of `warpsph run --surface`, reserved with the others
 
     def release_unused(self) -> None:
-        """Remove the reserved files that are still the empty placeholders created for this run."""
+        """Remove the reserved files that are still the empty placeholders created for this run (and an
+        empty frames folder)."""
+        if self.frames is not None:
+            try:
+                self.frames.rmdir()  # only when empty
+            except OSError:
+                pass
         for path, ident in self.created:
             try:
                 st = os.stat(path)
@@ -202,13 +273,16 @@ def _create_exclusive(path: Path):
     return st.st_dev, st.st_ino
 
 
-def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs:
+def reserve_outputs(requested: str | None, scene, *, overwrite: bool, surface: bool = False) -> Outputs:
     """The output USD and its diagnostics CSV, reserved together before anything is built: both names
     are created empty with O_EXCL, so an existing file is never replaced and two runs started together
     never share a name. If either exists, the next free pair `name.N` is taken and a line says so.
     With `overwrite`, the requested names are used as they are (not directories). Stale private files of
-    killed runs of these names are removed first."""
+    killed runs of these names are removed first. `surface`: the surface layer <name>.surface.usdc is
+    reserved with them (a third name of the same `name.N`)."""
     from .diagnostics import diagnostics_path
+    from .io.frames import FRAME_FORMATS, clear_frame_files, frames_dir
+    from .io.surface import surface_output_path
     from .io.usd import remove_stale_private_files
 
     if requested is not None and not requested.strip():
@@ -227,17 +301,33 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
     except OSError as e:
         raise _output_error(text, f"cannot create the folder {path.parent}: {e.strerror}") from None
     remove_stale_private_files(path)
+    if surface:
+        remove_stale_private_files(surface_output_path(path))
     want_csv = scene.output.diagnostics
+    want_frames = any(f in FRAME_FORMATS for f in scene.output.formats)
     if overwrite:
         csv = diagnostics_path(path) if want_csv else None
         if csv is not None and csv.is_dir():
             raise _output_error(csv, "the diagnostics file is a directory")
-        return Outputs(path, csv)
+        frames = frames_dir(path) if want_frames else None
+        if frames is not None:
+            if frames.exists() and not frames.is_dir():
+                raise _output_error(frames, "the frames folder is a file")
+            if frames.is_dir():
+                clear_frame_files(frames, path.stem)  # the frames of the run it replaces
+        srf = surface_output_path(path) if surface else None
+        if srf is not None and srf.is_dir():
+            raise _output_error(srf, "the surface file is a directory")
+        return Outputs(path, csv, frames=frames, surface=srf)
     for k in range(10000):
         usd = path if k == 0 else path.with_name(f"{path.stem}.{k}{path.suffix}")
         csv = diagnostics_path(usd) if want_csv else None
-        if usd.with_name(usd.name + ".clips").exists():
+        srf = surface_output_path(usd) if surface else None
+        if any(p.with_name(p.name + ".clips").exists() for p in (usd, srf) if p is not None):
             continue  # the frames of a killed run's file of this name (or of one being written)
+        frames = frames_dir(usd) if want_frames else None
+        if frames is not None and frames.exists():
+            continue  # another run's frame files
         usd_id = _create_exclusive(usd)
         if usd_id is None:
             continue
@@ -245,14 +335,35 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool) -> Outputs
         if csv_id is None:
             Outputs(usd, None, ((usd, usd_id),)).release_unused()
             continue
+        srf_id = _create_exclusive(srf) if srf is not None else ()
+        if srf_id is None:
+            Outputs(usd, None, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ())).release_unused()
+            continue
+        created = ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()) + (((srf, srf_id),) if srf is not None else ())
+        if frames is not None and not _mkdir_exclusive(frames):
+            Outputs(usd, None, created).release_unused()
+            continue
         notice = ""
         if k:
-            first = [path] + ([diagnostics_path(path)] if csv is not None else [])
+            first = ([path] + ([diagnostics_path(path)] if csv is not None else []) + ([surface_output_path(path)] if srf else [])
+                     + ([frames_dir(path)] if frames else []))
             existing = [str(p) for p in first if p.exists()] or [str(path)]
             notice = (f"warpsph: {' and '.join(existing)} {'exist' if len(existing) > 1 else 'exists'}; writing {usd}"
-                      + (f" and {csv}" if csv is not None else "") + " instead (--overwrite replaces it)")
-        return Outputs(usd, csv, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()), notice)
+                      + (f" and {csv}" if csv is not None else "") + (f" and {srf}" if srf is not None else "")
+                      + " instead (--overwrite replaces it)")
+        return Outputs(usd, csv, created, notice, frames, surface=srf)
     raise _output_error(text, "no free name: name.1 to name.9999 exist")
+
+
+def _mkdir_exclusive(path: Path) -> bool:
+    """Create the folder `path` (atomically, like O_EXCL): False if something of that name exists."""
+    try:
+        os.mkdir(path)
+    except FileExistsError:
+        return False
+    except OSError as e:
+        raise _output_error(path, f"cannot create the folder: {e.strerror}") from None
+    return True
 
 
 def reserve_file(requested: Path, *, overwrite: bool) -> Outputs:
@@ -329,6 +440,8 @@ def _load(args):
         overrides.append(f"simulation.end_time={args.end_time!r}")
     if getattr(args, "fps", None) is not None:
         overrides.append(f"simulation.fps={args.fps!r}")
+    if getattr(args, "format", None) is not None:
+        overrides.append("output.formats=[" + ", ".join(f'"{f}"' for f in args.format) + "]")
     return load_scene(resolve_scene_path(args.scene), overrides=overrides)
 
 
@@ -363,15 +476,25 @@ def _format_dict(d: dict, prefix: str = "") -> str:
 
 
 def cmd_run(args) -> int:
+    from .io.frames import require_meshio
+    from .warp_runtime import usable_device
+
     scene = _load(args)
-    outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite)
+    require_meshio(scene.output.formats)
+    args.device = usable_device(args.device)
+    surface = args.surface or bool(scene.output.surface.get("during_run"))
+    if surface:  # before any file or the simulation: 3D and pysplashsurf
+        from .io.surface import require_surface
+
+        require_surface(scene.path, scene.simulation.dimension, "--surface" if args.surface else "output.surface.during_run")
+    outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite, surface=surface)
     try:
-        return _run(args, scene, outputs.usd, outputs.notice)
+        return _run(args, scene, outputs.usd, outputs.notice, surface=outputs.surface or False)
     finally:
         outputs.release_unused()  # a run that failed before its first frame leaves no file
 
 
-def _run(args, scene, output: Path, notice: str = "") -> int:
+def _run(args, scene, output: Path, notice: str = "", surface=False) -> int:
     from .simulation import Simulation
 
     sim = Simulation(scene, device=args.device, graph=args.graph)
@@ -399,13 +522,14 @@ def _run(args, scene, output: Path, notice: str = "") -> int:
                 bar.set_postfix_str(f"{s.model.fluid_count} particles{removed}, {rate:.1f} steps/s", refresh=False)
 
     try:
-        summary = sim.run(output=output, progress=progress, checkpoint_every=args.checkpoint_every)
+        summary = sim.run(output=output, progress=progress, checkpoint_every=args.checkpoint_every, surface=surface)
     finally:
         if bar is not None:
             bar.close()
     if summary.interrupted and args.quiet:
         print(f"warpsph: interrupted by {interrupts.signal_name(summary.signal)}: wrote {summary.frames} frames to "
-              f"{summary.output}" + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else ""),
+              f"{summary.output}" + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else "")
+              + (f", {summary.surface_frames} surface frames to {summary.surface}" if summary.surface else ""),
               file=sys.stderr)
     if not args.quiet:
         status = f"interrupted by {interrupts.signal_name(summary.signal)}" if summary.interrupted else "done"
@@ -416,7 +540,10 @@ def _run(args, scene, output: Path, notice: str = "") -> int:
               + (f", {summary.removed} particles removed for leaving the domain" if summary.removed else "") + "\n"
               f"warpsph: wrote {summary.frames} frames to {summary.output}"
               + (f" and diagnostics to {summary.diagnostics_path}" if summary.diagnostics_path else "")
-              + (f"; checkpoint {summary.checkpoint_path}" if summary.checkpoints else ""))
+              + (f"; {summary.frame_files} frame files in {summary.frames_dir}" if summary.frames_dir else "")
+              + (f"; checkpoint {summary.checkpoint_path}" if summary.checkpoints else "")
+              + (f"\nwarpsph: surface: {summary.surface_frames} frames to {summary.surface} "
+                 f"({summary.surface_seconds_per_frame:.3f} s per frame, sublayers {summary.output})" if summary.surface else ""))
     return 128 + summary.signal if summary.interrupted else 0
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import os
 import pathlib
 import shutil
+import warnings
 
 import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdPhysics, Vt
@@ -65,6 +66,13 @@ def _as_float_array(a, n, what):
     if a.shape[0] == 0:
         return Vt.FloatArray()
     return Vt.FloatArray.FromNumpy(a)
+
+
+def _primvar_type(ncomp: int, half: bool):
+    """The Sdf type of a primvar of 1 or 3 components: float[] / vector3f[], or half[] / half3[]."""
+    if half:
+        return Sdf.ValueTypeNames.HalfArray if ncomp == 1 else Sdf.ValueTypeNames.Half3Array
+    return Sdf.ValueTypeNames.FloatArray if ncomp == 1 else Sdf.ValueTypeNames.Vector3fArray
 
 
 def _as_int64_array(a, n, what):
@@ -127,11 +135,18 @@ class UsdWriter(_Publishing):
         metadata: dict | None = None,
         color_by: str = "none",
         color_max: float = 0.0,
+        precision: str = "float",
     ):
         """`metadata`: extra customLayerData entries (e.g. "warpsph:surface", the scene's [output.surface]);
         `color_by`: "none" (one displayColor), "speed" or a scalar primvar's name (e.g. "vorticityMagnitude")
-        mapped per particle by :func:`colormap` on [0, color_max] (0: the largest value so far)."""
+        mapped per particle by :func:`colormap` on [0, color_max] (0: the largest value so far);
+        `precision`: "float" or "half" (the primvars as half[] / half3[]; points and velocities stay float)."""
         self.path = pathlib.Path(path)
+        if precision not in ("float", "half"):
+            raise ValueError(f"precision must be 'float' or 'half', got {precision!r}")
+        self._half = precision == "half"
+        self._half_overflow = set()  # primvars already warned about (a value beyond half's range)
+        self._writing_frame = None
         self._color_by, self._color_max = str(color_by), float(color_max)
         self._color_seen = 0.0
         self._metadata = dict(metadata or {})
@@ -384,17 +399,18 @@ class UsdWriter(_Publishing):
     # ------------------------------------------------------------------ frames
 
     def write_frame(self, frame: int, *, positions, velocities, ids, primvars: dict | None = None) -> None:
-        """Author one frame (integer time code) of the fluid and save the file."""
+        """Author one frame (integer time code) of the fluid and save the file; velocities=None: not authored."""
         self._check_open()
         if isinstance(frame, bool) or int(frame) != frame or frame < 0:
             raise ValueError(f"frame must be a non-negative integer, got {frame!r}")
         frame = int(frame)
+        self._writing_frame = frame
         pos = np.asarray(positions)
         if pos.ndim != 2 or pos.shape[1] != 3:
             raise ValueError(f"positions must have shape (N, 3), got {pos.shape}")
         n = pos.shape[0]
         pts = _as_vec3f_array(pos, n, "positions")
-        vel = _as_vec3f_array(velocities, n, "velocities")
+        vel = _as_vec3f_array(velocities, n, "velocities") if velocities is not None else None
         idv = _as_int64_array(ids, n, "ids")
         extent = _extent(np.asarray(pos, dtype=np.float32), self.particle_radius)
 
@@ -410,18 +426,19 @@ class UsdWriter(_Publishing):
             known = self._primvars.get(name)
             if known is not None and known[1] != ncomp:
                 raise ValueError(f"primvar {name!r} changed from {known[1]} to {ncomp} components")
-            pv_values[name] = (_as_float_array(a, n, name) if ncomp == 1 else _as_vec3f_array(a, n, name), ncomp)
+            pv_values[name] = (self._primvar_value(a, n, name, ncomp), ncomp)
 
         f = self._fluid
         self._set(f.GetPointsAttr(), pts, frame)
-        self._set(f.GetVelocitiesAttr(), vel, frame)
+        if vel is not None:
+            self._set(f.GetVelocitiesAttr(), vel, frame)
         self._set(f.GetIdsAttr(), idv, frame)
         self._set(f.GetExtentAttr(), extent, frame)
         if self._color_by != "none":
             self._set(f.GetDisplayColorAttr(), self._colors(n, velocities, primvars or {}), frame)
         for name, (value, ncomp) in pv_values.items():
             if name not in self._primvars:
-                type_name = Sdf.ValueTypeNames.FloatArray if ncomp == 1 else Sdf.ValueTypeNames.Vector3fArray
+                type_name = _primvar_type(ncomp, self._half)
                 pv = self._primvars_api.CreatePrimvar(name, type_name, UsdGeom.Tokens.vertex)
                 self._primvars[name] = (pv, ncomp)
                 self._static_dirty = True
@@ -431,19 +448,38 @@ class UsdWriter(_Publishing):
         for name, (pv, _) in self._primvars.items():
             if name not in pv_values:  # absent this frame: block, so no stale array of the wrong length is held
                 self._set(pv.GetAttr(), Sdf.ValueBlock(), frame)
-        if not self.ascii:
-            self._frame_bytes += sum(4 * len(v) * (3 if n == 3 else 1) for v, n in pv_values.values()) + 36 * n
-            self._chunk_frames += frame not in self._time_set
+        authored = sum((2 if self._half else 4) * len(v) * (3 if n == 3 else 1) for v, n in pv_values.values()) + 36 * n
+        self._save_frame(frame, authored, sum(np.asarray(a).nbytes for a in (pos, velocities, ids, *(primvars or {}).values()) if a is not None))
 
+    def _save_frame(self, frame: int, authored_bytes: int, input_bytes: int) -> None:
+        """Count the frame whose samples were just authored (`authored_bytes` of arrays; `input_bytes`, the
+        caller's arrays, size the free-space check), save and publish it."""
+        if not self.ascii:
+            self._frame_bytes += authored_bytes
+            self._chunk_frames += frame not in self._time_set
         if frame not in self._time_set:
             self._time_set.add(frame)
             self._times.append(frame)
             self._frames_written += 1
         self._end = max(self._end, frame)
         self._stage.SetEndTimeCode(self._end)
-        self._next_frame_bytes = sum(np.asarray(a).nbytes for a in (pos, velocities, ids, *(primvars or {}).values()))
+        self._next_frame_bytes = input_bytes
         self._save()
         self._published.add(frame)
+
+    def _primvar_value(self, a, n, name, ncomp):
+        """A primvar's Vt array: float[] / vector3f[], or half[] / half3[] with precision "half"."""
+        if not self._half:
+            return _as_float_array(a, n, name) if ncomp == 1 else _as_vec3f_array(a, n, name)
+        with np.errstate(over="ignore"):
+            h = np.ascontiguousarray(np.asarray(a, dtype=np.float16).reshape((n,) if ncomp == 1 else (n, 3)))
+        if name not in self._half_overflow and np.isinf(h).any() and not np.isinf(np.asarray(a, dtype=np.float64)).any():
+            self._half_overflow.add(name)
+            warnings.warn(f"output.precision = 'half': values of {name!r} beyond +-65504 (half's range) are written as inf "
+                          f"(first at frame {self._writing_frame})", stacklevel=2)
+        if n == 0:
+            return Vt.HalfArray() if ncomp == 1 else Vt.Vec3hArray()
+        return Vt.HalfArray.FromNumpy(h) if ncomp == 1 else Vt.Vec3hArray.FromNumpy(h)
 
     def _colors(self, n, velocities, primvars):
         """displayColor (n colours) of this frame by `color_by` (speed: |velocity| [m/s])."""

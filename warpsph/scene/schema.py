@@ -144,7 +144,24 @@ OUTPUT = (
     Param("color_by", "str", "none", doc="particle displayColor: 'none' (one blue), or a per-particle colour map of "
           "'speed' or 'vorticityMagnitude' (blue -> red, 0 to color_max)", choices=("none", "speed", "vorticityMagnitude")),
     Param("color_max", "float", 0.0, 0.0, None, "m/s or 1/s", "top of the colour map; 0 = the largest value of the frames so far"),
+    Param("formats", "strlist", ("usd",), doc="files a run writes: the USD animation and per-frame <stem>.frames/<stem>.NNNN.vtp "
+          "(ParaView) / .ply (Houdini; the 'formats' extra) beside it; `warpsph run --format` overrides (docs/formats.md)",
+          choices=("usd", "vtp", "ply")),
+    Param("primvars", "strlist", ("all",), doc="per-particle arrays the USD and the frame files get: 'all', or any of "
+          "velocity, density, pressure, vorticity, vorticityMagnitude and the vorticity method's fields (micropolar: "
+          "angularVelocity); [] = positions and ids only"),
+    Param("precision", "str", "float", doc="primvar precision: 'half' writes them as half/half3 in USD (not the points "
+          "or the velocities attribute; see docs/formats.md)", choices=("float", "half")),
 )
+
+FLUID_PRIMVARS = ("velocity", "density", "pressure", "vorticity", "vorticityMagnitude")
+"""The per-particle arrays every run can export (`output.primvars`); the vorticity method adds its FIELDS' primvars."""
+
+
+def primvar_names(vorticity: str) -> tuple:
+    """Every name `output.primvars` accepts for a fluid with vorticity method `vorticity`."""
+    fields = getattr(VORTICITY_METHODS[vorticity], "FIELDS", ())
+    return FLUID_PRIMVARS + tuple(f.primvar for f in fields if f.primvar is not None)
 
 SURFACE = (
     Param("smoothing_length", "float", 2.0, 0.5, 10.0, "r", "SPH smoothing length of the colour field, in particle radii"),
@@ -152,6 +169,7 @@ SURFACE = (
     Param("iso_threshold", "float", 0.6, 0.01, 2.0, "1", "colour-field level of the surface (1 = the rest density)"),
     Param("smoothing_iterations", "int", 0, 0, 500, "", "weighted Laplacian mesh smoothing passes (0 = none)"),
     Param("decimate", "bool", False, doc="remove marching-cubes 'barnacles' (barnacle decimation) before smoothing"),
+    Param("during_run", "bool", False, doc="`warpsph run` also writes `<output stem>.surface.usdc`, frame by frame (as `--surface`; 3D)"),
 )
 """[output.surface]: the surface reconstruction of `warpsph surface` (pysplashsurf). The defaults give a
 watertight mesh within 10 % of the particles' volume N (2r)^3 (tests/test_surface.py)."""
@@ -255,6 +273,9 @@ class OutputConfig:
     diagnostics: bool
     color_by: str = "none"
     color_max: float = 0.0
+    formats: tuple = ("usd",)
+    primvars: tuple = ("all",)  # load_scene resolves "all" to every name of primvar_names
+    precision: str = "float"
     surface: dict = field(default_factory=lambda: defaults(SURFACE))
 
 
