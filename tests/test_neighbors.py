@@ -187,3 +187,23 @@ def test_masked_wall_list_equals_brute_force(d):
     assert nl.near_dims[0] > 0 and 0 < nl.near.numpy().mean() < 1
     nl.build(wp.array(q, dtype=wp.vec3, device="cpu"), wa)
     check_against_brute_force(nl, q, walls, d=d, period=period, exclude_self=False)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_cell_list_keeps_pairs_outside_the_box(d):
+    """A box without periodic axes is searched with the cell list (cells h/2 along x, h along y and z,
+    points outside the box binned into its edge cells): a cluster of points beyond the box (up to 3 h out,
+    past a corner) and the points near that face must still give the brute-force pairs, inside, across the
+    face and among themselves. A periodic box is searched with the hash grid."""
+    rng = np.random.default_rng(31 + d)
+    inside = random_points(300, d, [False] * 3, seed=30 + d)
+    cluster = (np.array([1.0, 1.0, 1.0]) + rng.random((120, 3)) * 3 * H).astype(np.float32)  # beyond the +x, +y, +z corner
+    x = np.concatenate([inside, cluster])
+    if d == 2:
+        x[:, 2] = 0.0
+    nl = build(x, x, d=d, period=(0.0, 0.0, 0.0), exclude_self=True)
+    assert nl.cells is not None and nl.grid is None
+    pairs = check_against_brute_force(nl, x, x, d=d, period=(0.0, 0.0, 0.0), exclude_self=True)
+    assert pairs > 2 * len(cluster)  # the outside points do have neighbours among themselves
+    periodic = build(inside, inside, d=d, period=(1.0, 0.0, 0.0), exclude_self=True)
+    assert periodic.cells is None and periodic.grid is not None

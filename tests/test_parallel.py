@@ -87,13 +87,18 @@ def test_slot_sum_adds_as_numpy_does():
     from warpsph.parallel import slot_sum
 
     @wp.kernel
-    def total(a: wp.array(dtype=float), out: wp.array(dtype=float), k: int):
-        out[k] = slot_sum(a)
+    def total(a: wp.array(dtype=float), stride: int, out: wp.array(dtype=float), k: int):
+        out[k] = slot_sum(a, stride)
 
     rng = np.random.default_rng(7)
     for n in (3, 8, 16, 21):
         values = (rng.random((50, n)) * rng.random((50, n)) ** 4 * 1e3).astype(np.float32)
-        out = wp.zeros(50, dtype=float, device="cpu")
-        for k in range(50):
-            wp.launch(total, 1, [wp.array(values[k], dtype=float, device="cpu")], [out, k], device="cpu")
-        np.testing.assert_array_equal(out.numpy(), values.sum(axis=1))
+        for stride in (1, 16):  # compact, and padded as the reduction arrays are (one slot per cache line)
+            padded = np.zeros((50, n * stride), dtype=np.float32)
+            padded[:, ::stride] = values
+            if stride > 1:
+                padded[:, 1::stride] = 1e6  # between the slots: must not be read
+            out = wp.zeros(50, dtype=float, device="cpu")
+            for k in range(50):
+                wp.launch(total, 1, [wp.array(padded[k], dtype=float, device="cpu"), stride], [out, k], device="cpu")
+            np.testing.assert_array_equal(out.numpy(), values.sum(axis=1))

@@ -4,8 +4,9 @@ Warp runs a CPU kernel on one thread. A kernel over particles i = first + tid, t
 instead run as contiguous ranges of particles on several threads at once: Warp calls the compiled
 kernel through ctypes, which releases the GIL, so the ranges run in parallel. Kernels written for this
 take `first: int` as their first parameter. A range writes only its own particles' entries; a kernel
-that reduces into one slot (an error sum, a maximum) gets a one-slot view per range of an array of
-`REDUCTION_SLOTS` slots, which the caller then sums or maximises on the host. Nothing changes on CUDA:
+that reduces into one slot (an error sum, a maximum) gets a one-slot view per range of a reduction array
+(`reduction_array`: `REDUCTION_SLOTS` slots, `SLOT_STRIDE` elements apart so that no two threads write
+one cache line), which the caller then sums (`slot_sum`) or maximises. Nothing changes on CUDA:
 there the launch is one range.
 
 Waking a second thread costs a fixed fraction of a millisecond per launch, so small scenes lose by the
@@ -35,6 +36,13 @@ wp.set_module_options({"enable_backward": False})
 
 MIN_PARALLEL_PARTICLES = 8000  # below this a launch runs as one range (the hand-off costs more than it saves)
 REDUCTION_SLOTS = 16  # slots of a per-range reduction array (at most this many ranges)
+SLOT_STRIDE = 16  # elements between two slots: 64 bytes of 4-byte values, one cache line each
+SLOT_STRIDE_CONST = wp.constant(SLOT_STRIDE)
+
+
+def reduction_array(dtype, device) -> wp.array:
+    """A zeroed per-range reduction array: slot k is element k * SLOT_STRIDE (the others stay 0)."""
+    return wp.zeros(REDUCTION_SLOTS * SLOT_STRIDE, dtype=dtype, device=device)
 
 
 def cpu_threads() -> int:
@@ -119,7 +127,7 @@ class ParticleLaunch:
         self.ranges = [(first, count) for first, count in particle_ranges(int(n), device) if count > 0]
         self.commands = []
         for k, (first, count) in enumerate(self.ranges):
-            args = [p[k : k + 1] if j in slots else p for j, p in enumerate(params)]
+            args = [p[k * SLOT_STRIDE : k * SLOT_STRIDE + 1] if j in slots else p for j, p in enumerate(params)]
             self.commands.append(wp.launch(kernel, dim=count, inputs=[first, *args[: len(inputs)]], outputs=args[len(inputs) :],
                                            device=device, record_cmd=True))
 
@@ -147,37 +155,38 @@ class ParticleLaunch:
 
 
 @wp.func
-def slot_sum(a: wp.array(dtype=float)) -> float:
-    """The sum of a per-range reduction array in float32, added in numpy's order (its pairwise sum for up
-    to 128 values: eight running sums, then a tree), so it equals `a.numpy().sum()` bit for bit."""
-    n = a.shape[0]
+def slot_sum(a: wp.array(dtype=float), stride: int) -> float:
+    """The sum of the slots a[0], a[stride], ... of a per-range reduction array in float32, added in numpy's
+    order for the slot values (its pairwise sum for up to 128 values: eight running sums, then a tree), so it
+    equals `a.numpy()[::stride].sum()` bit for bit."""
+    n = (a.shape[0] + stride - 1) / stride
     res = float(0.0)
     if n < 8:
         for k in range(n):
-            res += a[k]
+            res += a[k * stride]
         return res
     r0 = float(a[0])
-    r1 = float(a[1])
-    r2 = float(a[2])
-    r3 = float(a[3])
-    r4 = float(a[4])
-    r5 = float(a[5])
-    r6 = float(a[6])
-    r7 = float(a[7])
+    r1 = float(a[stride])
+    r2 = float(a[2 * stride])
+    r3 = float(a[3 * stride])
+    r4 = float(a[4 * stride])
+    r5 = float(a[5 * stride])
+    r6 = float(a[6 * stride])
+    r7 = float(a[7 * stride])
     i = int(8)
     while i < n - n % 8:
-        r0 += a[i]
-        r1 += a[i + 1]
-        r2 += a[i + 2]
-        r3 += a[i + 3]
-        r4 += a[i + 4]
-        r5 += a[i + 5]
-        r6 += a[i + 6]
-        r7 += a[i + 7]
+        r0 += a[i * stride]
+        r1 += a[(i + 1) * stride]
+        r2 += a[(i + 2) * stride]
+        r3 += a[(i + 3) * stride]
+        r4 += a[(i + 4) * stride]
+        r5 += a[(i + 5) * stride]
+        r6 += a[(i + 6) * stride]
+        r7 += a[(i + 7) * stride]
         i += 8
     res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
     while i < n:
-        res += a[i]
+        res += a[i * stride]
         i += 1
     return res
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..parallel import REDUCTION_SLOTS, ParticleLaunch, launch_particles, loop_while, once, particle_ranges, slot_sum
+from ..parallel import SLOT_STRIDE_CONST, ParticleLaunch, launch_particles, loop_while, once, particle_ranges, reduction_array, slot_sum
 from ..params import Param
 from ..sph import SPHContext, cubic_w, density_rate, displacement_density_rate, gradient_correction_kernel, step_dt
 from .base import SolverBase
@@ -181,7 +181,7 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         reference = ctx.rest_density
         if mean_reference != 0:
             excess = float(0.0)
-            for s in range(excess_sum.shape[0]):  # one slot per particle range
+            for s in range(0, excess_sum.shape[0], SLOT_STRIDE_CONST):  # one slot per particle range
                 excess += excess_sum[s]
             reference = ctx.rest_density + excess / float(count)
         if dt >= relaxation_time:
@@ -255,7 +255,7 @@ def solve_check_kernel(error_sum: wp.array(dtype=float), count: int, tolerance: 
     once err <= tolerance after at least min_iterations corrections, or after max_iterations; the
     iterations done and err go to solves[2 slot], solves[2 slot + 1] (slot 0 density, 1 divergence, as
     `last_dt` and `warm_scales`)."""
-    err = wp.float64(slot_sum(error_sum)) / wp.float64(wp.max(count, 1))  # one slot per particle range
+    err = wp.float64(slot_sum(error_sum, SLOT_STRIDE_CONST)) / wp.float64(wp.max(count, 1))  # one slot per particle range
     it = iterations[0]
     more[0] = 1
     if (err <= tolerance and it >= min_iterations) or it >= max_iterations:
@@ -303,8 +303,8 @@ class SolverDFSPH(SolverBase):
         self.factor = wp.zeros(n, dtype=float, device=dev)
         self.neighbor_count = wp.zeros(n, dtype=int, device=dev)
         self.kappa_step = wp.zeros(n, dtype=float, device=dev)
-        self.error_sum = wp.zeros(REDUCTION_SLOTS, dtype=float, device=dev)  # one slot per particle range (parallel.py)
-        self.excess_sum = wp.zeros(REDUCTION_SLOTS, dtype=float, device=dev)
+        self.error_sum = reduction_array(float, dev)  # one slot per particle range (parallel.py)
+        self.excess_sum = reduction_array(float, dev)
         self.mean_reference = bool(self.options["tension"]) and model.boundary_count == 0 and all(p > 0.0 for p in model.period[: model.dimension])
         self.min_neighbors = 20 if model.dimension == 3 else 7
         mode = self.options["density_correction"]
