@@ -59,16 +59,15 @@ def main() -> int:
     for name, nl, points in (("fluid", s.fluid_neighbors, st.position), ("boundary", s.boundary_neighbors, m.boundary_position)):
         if nl._empty:
             continue
-        query = [nl.grid.id, st.position, points, nl.lo, nl.hi, nl.period, nl.h, nl.exclude_self, nl.stride, nl.near, nl.near_dims]
-        rows += [(f"{name} grid build", lambda nl=nl, p=points: nl.grid.build(p, nl.cell)),
-                 (f"{name} query ({nl.total} pairs)", lambda nl=nl, q=query: launch_particles(query_neighbors, n, q, [nl.scratch, nl.counts, nl.largest],
-                                                                                          device=m.device, per_range=("largest",))),
+        search = "cell list" if nl.cells is not None else "hash grid"
+        rows += [(f"{name} {search} build", lambda nl=nl, p=points: nl.build_grid(p)),
+                 (f"{name} query ({nl.total} pairs)", lambda nl=nl, p=points: nl._query(st.position, p)),
                  (f"{name} scan", lambda nl=nl: wp.utils.array_scan(nl.counts[:n], nl.offsets[1:], inclusive=True)),
                  (f"{name} compact", lambda nl=nl, p=points: nl.compact(st.position, p))]
     nl = s.fluid_neighbors
     extent = [hi - lo for lo, hi in zip(m.domain_lo, m.domain_hi)]
     grids = []  # kept alive: a launch holds only the grid's id
-    for fraction in a.cell:
+    for fraction in (a.cell if nl.grid is not None else []):
         cell = fraction * nl.h
         dims = [max(1, min(128, int(-(-e // cell)) + 1)) for e in extent]  # capped as NeighborList's grid
         if m.dimension == 2:

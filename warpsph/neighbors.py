@@ -269,7 +269,7 @@ class CellList:
             return
         lo, inv, dims = wp.vec3(*self.lo), wp.vec3(*self.inv), wp.vec3i(*[int(d) for d in self.dims])
         launch_particles(cell_key_kernel, n, [points, lo, inv, dims], [self.keys, self.ids], device=self.device)
-        wp.utils.radix_sort_pairs(self.keys, self.ids, n)
+        once(wp.utils.radix_sort_pairs, self.keys, self.ids, n)
         launch_particles(cell_start_kernel, n, [self.keys, n, self.cell_count, self.ids, points], [self.start, self.sorted_points],
                          device=self.device)
 
@@ -381,8 +381,14 @@ class NeighborList:
                 capacity = max(capacity, 2 * self.indices.shape[0], 4 * n)  # particle at once (each growth is a new capture)
             self._allocate_pairs(capacity)
 
+    @property
+    def builds_in_graph(self) -> bool:
+        """Whether a captured step builds this list's cells itself (a CPU cell list: plain kernels and a
+        recorded radix sort), so that `build_grid` need not run before its replay."""
+        return self.cells is not None and wp.get_device(self.device).is_cpu
+
     def build_grid(self, points: wp.array) -> None:
-        """The hash grid of `points` (before a captured `search_on_device`, which reads it)."""
+        """The cell list or hash grid of `points` (eagerly, or before a captured `search_on_device` reads it)."""
         if self._empty:
             return
         if self.cells is not None:
@@ -391,7 +397,7 @@ class NeighborList:
             self.grid.build(points, self.cell)
 
     def search_on_device(self, query: wp.array, points: wp.array, *, ok: wp.array, overflow: wp.array, slot: int,
-                         query_needed: wp.array | None = None) -> None:
+                         query_needed: wp.array | None = None, rebuild: bool = True) -> None:
         """`search` on the grid `build_grid` made, with the current stride and pair capacity and no host
         read (capturable): a list that does not fit sets ok[0] = 0 and overflow[slot] = 1
         (`neighbor_capacity_kernel`) instead of growing. With `query_needed` (int array) the grid query
@@ -399,14 +405,21 @@ class NeighborList:
         stays outside the condition: on CUDA it allocates scratch, which a conditional body may not).
         (The grid is built outside a captured step: on CUDA, Warp's grid update copies the grid's
         description from one host buffer shared by every grid, so two grids rebuilt inside one graph
-        would both read the last one's at replay.)"""
+        would both read the last one's at replay.) A list that `builds_in_graph` bins `points` first when
+        `rebuild` (moving points)."""
         if self._empty:
             return
         n = query.shape[0]
-        if query_needed is None:
+
+        def search():
+            if rebuild and self.builds_in_graph:
+                self.cells.build(points)
             self._query(query, points)
+
+        if query_needed is None:
+            search()
         else:
-            run_if(query_needed, lambda: self._query(query, points))
+            run_if(query_needed, search)
         once(wp.utils.array_scan, self.counts[:n], self.offsets[1:], inclusive=True)
         once(wp.launch, neighbor_capacity_kernel, dim=1, inputs=[self.largest, self.offsets, n, self.stride, self.indices.shape[0], int(slot)],
                   outputs=[ok, overflow], device=self.device)

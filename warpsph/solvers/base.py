@@ -263,10 +263,12 @@ class SolverBase:
         self.advance(state)
 
     def build_grids(self, state) -> None:
-        """The hash grids a captured step's search reads, built just before its replay (asynchronous on
-        CUDA: no host wait; see `NeighborList.search_on_device` for why not inside the graph)."""
-        self.fluid_neighbors.build_grid(state.position)
-        if self.model.moving:
+        """The hash grids (and CUDA cell lists) a captured step's search reads, built just before its replay
+        (asynchronous on CUDA: no host wait; see `NeighborList.search_on_device` for why not inside the
+        graph); a CPU cell list is built inside the step."""
+        if not self.fluid_neighbors.builds_in_graph:
+            self.fluid_neighbors.build_grid(state.position)
+        if self.model.moving and not self.boundary_neighbors.builds_in_graph:
             self.boundary_neighbors.build_grid(self.model.boundary_position)
 
     def fingerprint(self, state) -> tuple:
@@ -285,7 +287,7 @@ class SolverBase:
         self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report,
                                               slot=REPORT_OVERFLOW, query_needed=self.search_needed)
         self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
-                                                 slot=REPORT_OVERFLOW, query_needed=self.search_needed)
+                                                 slot=REPORT_OVERFLOW, query_needed=self.search_needed, rebuild=m.moving)
         run_if(self.search_ok, lambda: self.advance(state))
 
     def _read_report(self, report=None) -> StepInfo:
