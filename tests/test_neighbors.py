@@ -191,8 +191,8 @@ def test_masked_wall_list_equals_brute_force(d):
 
 @pytest.mark.parametrize("d", [2, 3])
 def test_cell_list_keeps_pairs_outside_the_box(d):
-    """A box without periodic axes is searched with the cell list (cells h/2 along x, h along y and z,
-    points outside the box binned into its edge cells): a cluster of points beyond the box (up to 3 h out,
+    """A box without periodic axes is searched with the cell list (cells of width h, points outside the
+    box binned into its edge cells): a cluster of points beyond the box (up to 3 h out,
     past a corner) and the points near that face must still give the brute-force pairs, inside, across the
     face and among themselves. A periodic box is searched with the hash grid."""
     rng = np.random.default_rng(31 + d)
@@ -207,3 +207,22 @@ def test_cell_list_keeps_pairs_outside_the_box(d):
     assert pairs > 2 * len(cluster)  # the outside points do have neighbours among themselves
     periodic = build(inside, inside, d=d, period=(1.0, 0.0, 0.0), exclude_self=True)
     assert periodic.cells is None and periodic.grid is not None
+
+
+def test_cell_list_gives_the_hash_grid_lists():
+    """The cell list visits cells, and the points of a cell, in the hash grid's order, so the CSR lists (and
+    every sum over them) equal the hash grid's entry for entry, not just as sets."""
+    import warpsph.neighbors as neighbors
+
+    x = random_points(1500, 3, [False] * 3, seed=41)
+    cells = build(x, x, d=3, period=(0.0, 0.0, 0.0), exclude_self=True)
+    saved = neighbors.MAX_LIST_CELLS
+    try:
+        neighbors.MAX_LIST_CELLS = 0  # every box too large for a cell list: the hash grid
+        grid = build(x, x, d=3, period=(0.0, 0.0, 0.0), exclude_self=True)
+    finally:
+        neighbors.MAX_LIST_CELLS = saved
+    assert cells.cells is not None and grid.cells is None
+    np.testing.assert_array_equal(cells.offsets.numpy(), grid.offsets.numpy())
+    total = int(cells.offsets.numpy()[-1])
+    np.testing.assert_array_equal(cells.indices.numpy()[:total], grid.indices.numpy()[:total])

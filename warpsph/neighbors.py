@@ -3,11 +3,13 @@
 Each step builds one CSR list fluid->fluid and one fluid->boundary; every SPH pass of the step reads
 them instead of querying the grid again.
 
-In a box without periodic axes the points are binned into a `CellList`: cells h/2 wide along x and h
-along y and z, the points sorted by cell with x fastest (a radix sort) and copied in that order, so the
-cells within h of a query point form 9 contiguous runs (one per y, z row) that the query reads
-straight through; measured 1.85 x faster than the hash-grid query on the 3D dam break. Points outside
-the box are binned into its edge cells (the query ranges are clamped the same way, so no pair is lost).
+In a box without periodic axes the points are binned into a `CellList`: cells of width h on the same
+lattice as `warp.HashGrid`'s (multiples of h), the points sorted by cell with x fastest (a radix sort)
+and copied in that order, so the cells within h of a query point form 9 contiguous runs (one per y, z
+row) that the query reads straight through, visiting the cells and the points in each cell in the
+hash grid's order (so the lists, and every sum over them, are the hash grid's); measured 1.8 x
+faster than the hash-grid query on the 3D dam break. Points outside the box are binned into its edge
+cells (the query ranges are clamped the same way, so no pair is lost).
 Periodic axes are handled by `warp.HashGrid`, querying the shifted images of a particle near the domain
 faces; every pass then uses minimum-image displacements (`sph.displacement`).
 """
@@ -139,25 +141,25 @@ def compact_neighbors(first: int, query: wp.array(dtype=wp.vec3), points: wp.arr
         c += 1
 
 
-CELL_SPLIT_X = 2  # cells along x per h: a query reads x in [x - h, x + h] (2.5 h of cells on average, not 3 h)
 MAX_LIST_CELLS = 1 << 24  # a larger box is searched with a HashGrid (its cells are hashed, not all stored)
 
 
 @wp.func
-def cell_coord(v: float, lo: float, inv: float, dim: int) -> int:
-    """The cell index along one axis of coordinate v, clamped into [0, dim)."""
-    return wp.clamp(int(wp.floor((v - lo) * inv)), 0, dim - 1)
+def cell_coord(v: float, base: int, inv: float, dim: int) -> int:
+    """The cell index along one axis of coordinate v [m]: floor(v / h) (as `warp.HashGrid` computes it, v times
+    the float32 1 / h) less the box's first cell `base`, clamped into [0, dim)."""
+    return wp.clamp(int(wp.floor(v * inv)) - base, 0, dim - 1)
 
 
 @wp.kernel
-def cell_key_kernel(first: int, points: wp.array(dtype=wp.vec3), lo: wp.vec3, inv: wp.vec3, dims: wp.vec3i,
+def cell_key_kernel(first: int, points: wp.array(dtype=wp.vec3), base: wp.vec3i, inv: float, dims: wp.vec3i,
                     keys: wp.array(dtype=int), ids: wp.array(dtype=int)):
     """keys[i] <- the linear cell index of point i (x fastest), ids[i] <- i (the radix sort's values)."""
     i = first + wp.tid()
     x = points[i]
-    cx = cell_coord(x[0], lo[0], inv[0], dims[0])
-    cy = cell_coord(x[1], lo[1], inv[1], dims[1])
-    cz = cell_coord(x[2], lo[2], inv[2], dims[2])
+    cx = cell_coord(x[0], base[0], inv, dims[0])
+    cy = cell_coord(x[1], base[1], inv, dims[1])
+    cz = cell_coord(x[2], base[2], inv, dims[2])
     keys[i] = (cz * dims[1] + cy) * dims[0] + cx
     ids[i] = i
 
@@ -185,7 +187,7 @@ def cell_start_kernel(first: int, keys: wp.array(dtype=int), n: int, cell_count:
 
 @wp.kernel
 def cell_query_kernel(first: int, query: wp.array(dtype=wp.vec3), sorted_points: wp.array(dtype=wp.vec3), ids: wp.array(dtype=int),
-                      start: wp.array(dtype=int), lo: wp.vec3, inv: wp.vec3, dims: wp.vec3i, h: float, exclude_self: int, stride: int,
+                      start: wp.array(dtype=int), base: wp.vec3i, inv: float, dims: wp.vec3i, h: float, exclude_self: int, stride: int,
                       near: wp.array(dtype=wp.uint8), near_dims: wp.vec3i, near_lo: wp.vec3,
                       scratch: wp.array(dtype=int), counts: wp.array(dtype=int), largest: wp.array(dtype=int)):
     """`query_neighbors` on a `CellList`: the points within h of each query point into the scratch rows
@@ -204,15 +206,15 @@ def cell_query_kernel(first: int, query: wp.array(dtype=wp.vec3), sorted_points:
     excluded = int(-1)
     if exclude_self != 0:
         excluded = i
-    x0 = cell_coord(x[0] - h, lo[0], inv[0], dims[0])
-    x1 = cell_coord(x[0] + h, lo[0], inv[0], dims[0])
-    y1 = cell_coord(x[1] + h, lo[1], inv[1], dims[1])
-    z = cell_coord(x[2] - h, lo[2], inv[2], dims[2])
-    z1 = cell_coord(x[2] + h, lo[2], inv[2], dims[2])
+    x0 = cell_coord(x[0] - h, base[0], inv, dims[0])
+    x1 = cell_coord(x[0] + h, base[0], inv, dims[0])
+    y1 = cell_coord(x[1] + h, base[1], inv, dims[1])
+    z = cell_coord(x[2] - h, base[2], inv, dims[2])
+    z1 = cell_coord(x[2] + h, base[2], inv, dims[2])
     h2 = h * h
     c = int(0)
     while z <= z1:
-        y = cell_coord(x[1] - h, lo[1], inv[1], dims[1])
+        y = cell_coord(x[1] - h, base[1], inv, dims[1])
         while y <= y1:
             row = (z * dims[1] + y) * dims[0]
             k = start[row + x0]
@@ -233,18 +235,17 @@ def cell_query_kernel(first: int, query: wp.array(dtype=wp.vec3), sorted_points:
 
 
 class CellList:
-    """Points binned into cells of (h / CELL_SPLIT_X, h, h) over the box [lo, hi], sorted by cell (x fastest).
+    """Points binned into cells of width h over the box [lo, hi] (on `warp.HashGrid`'s lattice: cell c holds
+    floor(x / h) = c + base), sorted by cell (x fastest).
 
     After `build(points)`: ids (sorted index -> point index, int32), sorted_points (vec3, in sorted order) and
     start (shape (cells + 1,): the first sorted index of each cell, start[cells] = n). `fits(lo, hi, h)` says
     whether a box is small enough to store every cell."""
 
     def __init__(self, lo, hi, h: float, device):
-        self.lo = np.asarray(lo, dtype=float)
         self.h = float(h)
-        width = np.array([h / CELL_SPLIT_X, h, h])
-        self.dims = np.maximum(1, np.ceil((np.asarray(hi, dtype=float) - self.lo) / width).astype(int))
-        self.inv = 1.0 / width
+        self.inv = float(np.float32(1.0) / np.float32(h))  # HashGrid's float32 1 / cell width
+        self.base, self.dims = self._lattice(lo, hi, h)
         self.cell_count = int(np.prod(self.dims))
         self.device = device
         self.start = wp.zeros(self.cell_count + 1, dtype=int, device=device)
@@ -252,10 +253,15 @@ class CellList:
         self.count = 0
 
     @staticmethod
-    def fits(lo, hi, h: float) -> bool:
-        width = np.array([h / CELL_SPLIT_X, h, h])
-        dims = np.maximum(1, np.ceil((np.asarray(hi, dtype=float) - np.asarray(lo, dtype=float)) / width))
-        return float(np.prod(dims)) <= MAX_LIST_CELLS
+    def _lattice(lo, hi, h: float):
+        inv = np.float32(1.0) / np.float32(h)
+        base = np.floor(np.asarray(lo, dtype=np.float32) * inv).astype(int)
+        top = np.floor(np.asarray(hi, dtype=np.float32) * inv).astype(int)
+        return base, np.maximum(1, top - base + 1)
+
+    @classmethod
+    def fits(cls, lo, hi, h: float) -> bool:
+        return float(np.prod(cls._lattice(lo, hi, h)[1].astype(float))) <= MAX_LIST_CELLS
 
     def build(self, points: wp.array) -> None:
         """Bin and sort `points` (vec3, on this device); arrays are reallocated only when n grows."""
@@ -267,14 +273,15 @@ class CellList:
         self.count = n
         if n == 0:
             return
-        lo, inv, dims = wp.vec3(*self.lo), wp.vec3(*self.inv), wp.vec3i(*[int(d) for d in self.dims])
-        launch_particles(cell_key_kernel, n, [points, lo, inv, dims], [self.keys, self.ids], device=self.device)
+        base, dims = wp.vec3i(*[int(b) for b in self.base]), wp.vec3i(*[int(d) for d in self.dims])
+        launch_particles(cell_key_kernel, n, [points, base, self.inv, dims], [self.keys, self.ids], device=self.device)
         once(wp.utils.radix_sort_pairs, self.keys, self.ids, n)
         launch_particles(cell_start_kernel, n, [self.keys, n, self.cell_count, self.ids, points], [self.start, self.sorted_points],
                          device=self.device)
 
     def query_inputs(self) -> list:
-        return [self.sorted_points, self.ids, self.start, wp.vec3(*self.lo), wp.vec3(*self.inv), wp.vec3i(*[int(d) for d in self.dims])]
+        return [self.sorted_points, self.ids, self.start, wp.vec3i(*[int(b) for b in self.base]), self.inv,
+                wp.vec3i(*[int(d) for d in self.dims])]
 
     def arrays(self) -> tuple:
         return (self.start, self.keys, self.ids, self.sorted_points)

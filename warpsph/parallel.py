@@ -9,9 +9,10 @@ that reduces into one slot (an error sum, a maximum) gets a one-slot view per ra
 one cache line), which the caller then sums (`slot_sum`) or maximises. Nothing changes on CUDA:
 there the launch is one range.
 
-Waking a second thread costs a fixed fraction of a millisecond per launch, so small scenes lose by the
-split: scenes of fewer than `MIN_PARALLEL_PARTICLES` particles run in one range (the threshold and the
-measurements behind it: docs/performance.md).
+Launched one by one (an eager step), each split launch wakes the other threads, a fixed fraction of a
+millisecond; a captured step (below) pays only a spin barrier per launch and gains from about 500
+particles on (measured on 2 cores: docs/performance.md). Scenes of fewer than `MIN_PARALLEL_PARTICLES`
+particles run in one range.
 
 A captured step (solvers/graph.py) runs on every thread without a per-launch hand-off: it is captured
 once per thread (`split_capture(k, T)`), thread k's graph holding range k of every particle launch, the
@@ -34,7 +35,7 @@ from .errors import WarpsphError
 
 wp.set_module_options({"enable_backward": False})
 
-MIN_PARALLEL_PARTICLES = 8000  # below this a launch runs as one range (the hand-off costs more than it saves)
+MIN_PARALLEL_PARTICLES = 1000  # below this a launch runs as one range (a captured split step gains from ~500 on)
 REDUCTION_SLOTS = 16  # slots of a per-range reduction array (at most this many ranges)
 SLOT_STRIDE = 16  # elements between two slots: 64 bytes of 4-byte values, one cache line each
 SLOT_STRIDE_CONST = wp.constant(SLOT_STRIDE)
