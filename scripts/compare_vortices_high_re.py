@@ -100,9 +100,31 @@ def run(name: str, overrides: list[str], args) -> dict:
     d = sim.frame_diagnostics
     half = [row for row in d if row["time"] >= 0.5 * args.end_time]
     cores, g, omega = vortex_cores(sim)
-    return {"name": name, "ke": d[-1]["kinetic_energy"], "enstrophy": d[-1]["enstrophy"],
-            "ke_mean": float(np.mean([r["kinetic_energy"] for r in half])), "enstrophy_mean": float(np.mean([r["enstrophy"] for r in half])),
-            "cores": cores, "grid": g, "omega": omega, "wall": wall, "steps": sim.step_count}
+    row = {"name": name, "ke": d[-1]["kinetic_energy"], "enstrophy": d[-1]["enstrophy"],
+           "ke_mean": float(np.mean([r["kinetic_energy"] for r in half])), "enstrophy_mean": float(np.mean([r["enstrophy"] for r in half])),
+           "cores": cores, "grid": g, "omega": omega, "wall": wall, "steps": sim.step_count,
+           "time": np.array([r["time"] for r in d]), "ke_series": np.array([r["kinetic_energy"] for r in d]),
+           "enstrophy_series": np.array([r["enstrophy"] for r in d])}
+    if args.save:
+        save_run(Path(args.save), row)
+    return row
+
+
+def save_run(folder: Path, row: dict) -> None:
+    """Write one method's figures, series and vorticity grid to folder/<name>.npz (for --load)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    np.savez(folder / (row["name"].replace(" ", "_") + ".npz"), **{k: np.asarray(v) for k, v in row.items()})
+
+
+def load_run(path: Path) -> dict:
+    """A row written by save_run."""
+    with np.load(path) as z:
+        row = {k: z[k] for k in z.files}
+    row["name"] = str(row["name"])
+    for k in ("ke", "enstrophy", "ke_mean", "enstrophy_mean", "wall"):
+        row[k] = float(row[k])
+    row["cores"], row["steps"] = int(row["cores"]), int(row["steps"])
+    return row
 
 
 def main() -> int:
@@ -114,11 +136,14 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--figure")
     ap.add_argument("--csv", help="append the figures to this results CSV")
+    ap.add_argument("--save", metavar="DIR", help="write each method's results to DIR/<method>.npz as it finishes")
+    ap.add_argument("--load", metavar="DIR", help="read the methods' results from DIR (written by --save) instead of running")
     args = ap.parse_args()
     rows = []
     try:
         for name in args.methods:
-            rows.append(run(name, METHODS[name], args))
+            saved = Path(args.load or "") / (name.replace(" ", "_") + ".npz")
+            rows.append(load_run(saved) if args.load else run(name, METHODS[name], args))
             r = rows[-1]
             print(f"{name}: {r['steps']} steps in {r['wall']:.0f} s wall", flush=True)
     except WarpsphError as e:
