@@ -89,13 +89,24 @@ def vortex_cores(sim) -> tuple[int, np.ndarray, np.ndarray]:
     return sum(1 for s in label_regions(core) if s >= 4), g, omega
 
 
+def progress_printer(name: str, t0: float):
+    """A sim.run progress callback printing the wall time at every whole simulated second."""
+    last = [0]
+
+    def report(sim) -> None:
+        if int(sim.time) > last[0]:
+            last[0] = int(sim.time)
+            print(f"  {name}: t = {sim.time:.2f} s after {time.perf_counter() - t0:.0f} s wall, {sim.step_count} steps", flush=True)
+    return report
+
+
 def run(name: str, overrides: list[str], args) -> dict:
     scene = warpsph.load_scene(ROOT / "scenes" / "lid_driven_cavity_re1000_2d.toml",
                                overrides=[f"simulation.particle_radius={0.5 / args.n!r}", f"fluid.viscosity={args.nu!r}",
                                           f"simulation.end_time={args.end_time!r}", XSPH, *overrides, *args.set])
     sim = warpsph.Simulation(scene)
     t0 = time.perf_counter()
-    sim.run()
+    sim.run(progress=progress_printer(name, t0))
     wall = time.perf_counter() - t0
     d = sim.frame_diagnostics
     half = [row for row in d if row["time"] >= 0.5 * args.end_time]
