@@ -17,6 +17,7 @@ and writes a figure with the vorticity fields side by side (--figure, needs the 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -138,6 +139,57 @@ def load_run(path: Path) -> dict:
     return row
 
 
+def run_arguments(argv: list[str]) -> list[str]:
+    """The command-line arguments less --load DIR: the arguments of the run that made the figures."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--load":
+            skip = True
+        elif not a.startswith("--load="):
+            out.append(a)
+    return out
+
+
+def write_figure(rows: list[dict], path: str, title: str) -> None:
+    """Vorticity of each method side by side on one colour scale (3 x the pooled std), and below them
+    kinetic energy [J] and enstrophy [1/s^2] over time [s] (needs the `plot` extra)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(rows)
+    fig = plt.figure(figsize=(3.2 * max(n, 2), 6.4), constrained_layout=True)
+    grid = fig.add_gridspec(2, 2 * n, height_ratios=(1.15, 0.85))
+    lim = 3.0 * np.std(np.concatenate([r["omega"].ravel() for r in rows]))
+    images = [fig.add_subplot(grid[0, 2 * k:2 * k + 2]) for k in range(n)]
+    for ax, r in zip(images, rows):
+        im = ax.imshow(r["omega"].T, origin="lower", extent=(0, 1, 0, 1), cmap="RdBu_r", vmin=-lim, vmax=lim)
+        ax.set_title(f"{r['name']}\n{r['cores']} vortex cores", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.colorbar(im, ax=images, label="vorticity [1/s]", shrink=0.8)
+    energy, enstrophy = fig.add_subplot(grid[1, :n]), fig.add_subplot(grid[1, n:])
+    for r in rows:
+        energy.plot(r["time"], r["ke_series"], label=r["name"], lw=1.2)
+        enstrophy.plot(r["time"], r["enstrophy_series"], label=r["name"], lw=1.2)
+    energy.set(xlabel="time [s]", ylabel="kinetic energy [J]")
+    enstrophy.set(xlabel="time [s]", ylabel="enstrophy [1/s$^2$]")
+    energy.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=100)
+
+
+def check_loaded(row: dict, args) -> dict:
+    """A loaded row, checked against --n and --end-time (the run that saved it must match them)."""
+    if len(row["grid"]) != args.n or abs(float(row["time"][-1]) - args.end_time) > 1e-6:
+        raise WarpsphError(f"{args.load}: {row['name']}: saved at {len(row['grid'])} x {len(row['grid'])} to "
+                           f"t = {float(row['time'][-1]):g} s, not --n {args.n} --end-time {args.end_time:g}")
+    return row
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=100, help="particles per side (default 100)")
@@ -154,7 +206,7 @@ def main() -> int:
     try:
         for name in args.methods:
             saved = Path(args.load or "") / (name.replace(" ", "_") + ".npz")
-            rows.append(load_run(saved) if args.load else run(name, METHODS[name], args))
+            rows.append(check_loaded(load_run(saved), args) if args.load else run(name, METHODS[name], args))
             r = rows[-1]
             print(f"{name}: {r['steps']} steps in {r['wall']:.0f} s wall", flush=True)
     except WarpsphError as e:
@@ -172,22 +224,9 @@ def main() -> int:
 
         append_rows(args.csv, [{"case": f"cavity_re{1 / args.nu:g}_{args.n}x{args.n}_{r['name'].replace(' ', '_')}", "figure": k, "value": r[k]}
                                for r in rows for k in ("ke_mean", "enstrophy_mean", "cores")],
-                    command="python scripts/compare_vortices_high_re.py " + " ".join(sys.argv[1:]))
+                    command="python scripts/compare_vortices_high_re.py " + shlex.join(run_arguments(sys.argv[1:])))
     if args.figure:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, axes = plt.subplots(1, len(rows), figsize=(3.6 * len(rows), 3.8), constrained_layout=True)
-        for ax, r in zip(np.atleast_1d(axes), rows):
-            lim = 3.0 * np.std(r["omega"])
-            im = ax.imshow(r["omega"].T, origin="lower", extent=(0, 1, 0, 1), cmap="RdBu_r", vmin=-lim, vmax=lim)
-            ax.set_title(f"{r['name']}\n{r['cores']} vortex cores")
-            ax.set_xticks([])
-            ax.set_yticks([])
-        fig.colorbar(im, ax=axes, label="vorticity [1/s]", shrink=0.8)
-        fig.savefig(args.figure, dpi=110)
+        write_figure(rows, args.figure, f"Lid-driven cavity, Re = {1 / args.nu:g}, {args.n} x {args.n}, t = {args.end_time:g} s")
         print(f"wrote {args.figure}")
     return 0
 
