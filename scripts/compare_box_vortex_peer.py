@@ -9,14 +9,17 @@ warpsph's), no gravity, the velocity of a Lamb-Oseen vortex at the centre (0.5, 
     Gamma = 2 pi rc u_max / 0.6382 (peak speed u_max = 1 m/s at rho = 1.121 rc),
 
 DFSPH, the "standard" viscosity nu = 0.01 (SPlisHSPlasH's "Standard viscosity", whose wall term is off by
-default, so warpsph's walls are free-slip), CFL 0.4, dt <= 5 ms, and prints the kinetic energy left at
+default, so warpsph's walls are free-slip), CFL 0.4 (SPlisHSPlasH's cflFactor 1: its step is cflFactor 0.4 (2r) /
+v_max, compare_dam_break_peer.py), dt <= 5 ms, and prints the kinetic energy left at
 --end-time (KE(t) / KE(0)) for classical SPH and the micropolar model (SPlisHSPlasH's "Bender et al. 2017"
 with its dam-break settings: vorticity nu_t 0.1, viscosityOmega 0.05, inertiaInverse 0.5; warpsph's
 published form with transfer_coefficient 0.1, inverse_microinertia 0.5, angular_xsph = 0.05 x 0.5).
 The box: warpsph's wall particles (2 layers) outside [0, 1]^2; SPlisHSPlasH's volume map (its 2D examples'
 boundary) of the box [-2r, 1 + 2r]^2, 3r from the outer particle rows as in its 2D dam break: its volume
-map keeps particle centres about r inside the mesh, so a mesh on [0, 1]^2 overlaps the outer rows (rest
-density 1400 there at 20 x 20 and the resting box blows up), while [-2r, 1 + 2r]^2 leaves it at rest.
+map keeps particle centres about r inside the mesh, so a mesh on [0, 1]^2 or [-r, 1 + r]^2 overlaps the
+outer rows (density up to 1400 kg/m^3 there at 20 x 20 and the resting box blows up), while
+[-2r, 1 + 2r]^2 leaves it at rest (|v| < 0.03 m/s after 0.1 s). Its boundary particles (Akinci 2012, as
+compare_dam_break_peer.py uses) do not hold a completely filled 2D box at rest (2.8 m/s after 0.05 s).
 
   python scripts/compare_box_vortex_peer.py --n 50 --end-time 2 --csv results/validation.csv
 
@@ -50,6 +53,8 @@ U_MAX = 1.0         # peak speed [m/s]
 PEAK_A = 1.2564312086261697  # a = (rho / rc)^2 at the peak of (1 - exp(-a)) / sqrt(a)
 GAMMA = 2.0 * math.pi * CORE * U_MAX * math.sqrt(PEAK_A) / (1.0 - math.exp(-PEAK_A))  # circulation [m^2/s]
 NU = 0.01           # kinematic viscosity [m^2/s]
+CFL, DT_MAX = 0.4, 0.005
+PEER_CFL_SCALE = 0.4  # SPlisHSPlasH's CFL step is cflFactor 0.4 (2r) / v_max (compare_dam_break_peer.py)
 MICROPOLAR = {"nu_t": 0.1, "viscosity_omega": 0.05, "inertia_inverse": 0.5}
 
 
@@ -71,7 +76,7 @@ def warpsph_scene(n: int, end_time: float, micropolar: bool) -> dict:
             "transfer_coefficient": MICROPOLAR["nu_t"], "inverse_microinertia": MICROPOLAR["inertia_inverse"],
             "angular_xsph": MICROPOLAR["viscosity_omega"] * MICROPOLAR["inertia_inverse"]})
     return {"simulation": {"dimension": 2, "particle_radius": 0.5 / n, "gravity": [0.0, 0.0], "end_time": end_time,
-                           "fps": 10, "cfl": 0.4, "dt_max": 0.005},
+                           "fps": 10, "cfl": CFL, "dt_max": DT_MAX},
             "solver": {"name": "dfsph"}, "fluid": fluid,
             "fluid_blocks": [{"min": [0.0, 0.0], "max": [1.0, 1.0]}],
             "walls": [{"name": "Box", "min": [0.0, 0.0], "max": [1.0, 1.0], "slip": "free-slip", "layers": 2}]}
@@ -106,7 +111,7 @@ def peer_scene(n: int, micropolar: bool, data_dir: str) -> dict:
     return {
         "Configuration": {
             "sim2D": True, "particleRadius": r, "simulationMethod": 4, "gravitation": [0, 0, 0],
-            "timeStepSize": 0.001, "cflMethod": 1, "cflFactor": 0.4, "cflMaxTimeStepSize": 0.005,
+            "timeStepSize": 1e-4, "cflMethod": 1, "cflFactor": CFL / PEER_CFL_SCALE, "cflMaxTimeStepSize": DT_MAX,
             "boundaryHandlingMethod": 2, "enableVTKExport": False, "enablePartioExport": False,
             "DFSPH": {"minIterations": 2, "maxIterations": 100, "maxError": 0.05,
                       "maxIterationsV": 100, "maxErrorV": 0.1, "enableDivergenceSolver": True},
