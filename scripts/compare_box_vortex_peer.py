@@ -10,7 +10,8 @@ warpsph's), no gravity, the velocity of a Lamb-Oseen vortex at the centre (0.5, 
 
 DFSPH, the "standard" viscosity nu = 0.01 (SPlisHSPlasH's "Standard viscosity", whose wall term is off by
 default, so warpsph's walls are free-slip), CFL 0.4 (SPlisHSPlasH's cflFactor 1: its step is cflFactor 0.4 (2r) /
-v_max, compare_dam_break_peer.py), dt <= 5 ms, and prints the kinetic energy left at
+v_max, compare_dam_break_peer.py), dt <= 5 ms (SPlisHSPlasH: at most warpsph's mean step, which its
+explicit viscous limit 0.06 (2r)^2 / nu holds to 2.4 ms at 50 x 50, so both take about as many steps), and prints the kinetic energy left at
 --end-time (KE(t) / KE(0)) for classical SPH and the micropolar model (SPlisHSPlasH's "Bender et al. 2017"
 with its dam-break settings: vorticity nu_t 0.1, viscosityOmega 0.05, inertiaInverse 0.5; warpsph's
 published form with transfer_coefficient 0.1, inverse_microinertia 0.5, angular_xsph = 0.05 x 0.5).
@@ -100,7 +101,7 @@ def kinetic_energy(f: dict) -> float:
 
 # --- SPlisHSPlasH --------------------------------------------------------------------------------
 
-def peer_scene(n: int, micropolar: bool, data_dir: str) -> dict:
+def peer_scene(n: int, micropolar: bool, data_dir: str, dt_max: float = DT_MAX) -> dict:
     """The box vortex as a SPlisHSPlasH 2D scene (the fluid block's lattice is checked against warpsph's)."""
     r = 0.5 / n
     material = {"id": "Fluid", "density0": 1000, "viscosityMethod": 1, "Standard viscosity": {"viscosity": NU}}
@@ -111,7 +112,7 @@ def peer_scene(n: int, micropolar: bool, data_dir: str) -> dict:
     return {
         "Configuration": {
             "sim2D": True, "particleRadius": r, "simulationMethod": 4, "gravitation": [0, 0, 0],
-            "timeStepSize": 1e-4, "cflMethod": 1, "cflFactor": CFL / PEER_CFL_SCALE, "cflMaxTimeStepSize": DT_MAX,
+            "timeStepSize": 1e-4, "cflMethod": 1, "cflFactor": CFL / PEER_CFL_SCALE, "cflMaxTimeStepSize": dt_max,
             "boundaryHandlingMethod": 2, "enableVTKExport": False, "enablePartioExport": False,
             "DFSPH": {"minIterations": 2, "maxIterations": 100, "maxError": 0.05,
                       "maxIterationsV": 100, "maxErrorV": 0.1, "enableDivergenceSolver": True},
@@ -174,15 +175,16 @@ def system_libgldispatch() -> str:
     return ""
 
 
-def run_peer(n: int, end_time: float, micropolar: bool) -> dict:
-    """KE(0), KE(end), the lattice and the particle count of one SPlisHSPlasH run (in $PEER_VENV)."""
+def run_peer(n: int, end_time: float, micropolar: bool, dt_max: float = DT_MAX) -> dict:
+    """KE(0), KE(end), the lattice and the particle count of one SPlisHSPlasH run (in $PEER_VENV), its
+    step at most dt_max [s]."""
     py = os.path.join(VENV, "bin", "python")
     if not os.path.exists(py):
         raise WarpsphError(f"{VENV}: no peer virtual environment (create it with /work/shared/peers/splishsplash_dambreak.py)")
     with tempfile.TemporaryDirectory() as tmp:
         scene_path, runner = os.path.join(tmp, "box_vortex.json"), os.path.join(tmp, "runner.py")
         with open(scene_path, "w") as f:
-            json.dump(peer_scene(n, micropolar, os.path.join(VENV, "bin", "data")), f)
+            json.dump(peer_scene(n, micropolar, os.path.join(VENV, "bin", "data"), dt_max), f)
         with open(runner, "w") as f:
             f.write(RUNNER)
         out = subprocess.run([py, runner, scene_path, repr(end_time), os.path.join(tmp, "out"), repr(GAMMA), repr(CORE)],
@@ -212,7 +214,8 @@ def main() -> int:
     rows = []
     try:
         for name, micropolar in (("classical", False), ("micropolar", True)):
-            w, p = run_warpsph(args.n, args.end_time, micropolar), run_peer(args.n, args.end_time, micropolar)
+            w = run_warpsph(args.n, args.end_time, micropolar)
+            p = run_peer(args.n, args.end_time, micropolar, min(DT_MAX, args.end_time / w["steps"]))
             rows.append({"name": name, "warpsph": w["ke_end"] / w["ke0"], "splishsplash": p["ke_end"] / p["ke0"],
                          "offset": lattice_offset(w["lattice"], p["lattice"]), "particles": (w["particles"], p["particles"]),
                          "steps": (w["steps"], p["steps"])})
