@@ -179,7 +179,13 @@ def write_figure(rows: list[dict], path: str, title: str) -> None:
     enstrophy.set(xlabel="time [s]", ylabel="enstrophy [1/s$^2$]")
     energy.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=90)
+    if str(path).lower().endswith(".png"):
+        from PIL import Image  # a matplotlib dependency
+
+        with Image.open(path) as im:  # a 256-colour palette: a third of the size, same look
+            small = im.convert("RGB").quantize(256)
+        small.save(path, optimize=True)
 
 
 def check_loaded(row: dict, args) -> dict:
