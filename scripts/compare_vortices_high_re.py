@@ -9,10 +9,12 @@ coefficients, every column with the same XSPH (0.02) and shifting, and prints pe
   W = s_n^2 + s_s^2 - omega^2 (s_n = du/dx - dv/dy, s_s = dv/dx + du/dy, omega = dv/dx - du/dy, from the
   velocity interpolated on a grid of spacing 2r) below -0.2 std(W) (Isern-Fontanet et al. 2003), of at
   least 4 grid cells, farther than h from the walls,
-and writes a figure with the vorticity fields side by side (--figure, needs the `plot` extra).
+and writes a figure with the vorticity fields side by side on one colour scale and the kinetic energy
+and enstrophy over time (--figure, needs the `plot` extra). --save DIR keeps each method's results as
+it finishes (DIR/<method>.npz); --load DIR redoes the table, CSV rows and figure from them.
 
-  python scripts/compare_vortices_high_re.py --n 100 --end-time 10 --figure scripts/results/cavity_high_re.png
-  python scripts/compare_vortices_high_re.py --n 200 --end-time 20    # the seed's resolution (hours on 2 cores)
+  python scripts/compare_vortices_high_re.py --n 200 --end-time 4 --set fluid.shifting=0 --figure scripts/results/cavity_high_re.png
+      # 200 x 200: about 470 steps and 60 CPU s per simulated second per method on one core
 """
 from __future__ import annotations
 
