@@ -8,19 +8,21 @@ warpsph's), no gravity, the velocity of a Lamb-Oseen vortex at the centre (0.5, 
     u_theta(rho) = Gamma / (2 pi rho) (1 - exp(-rho^2 / rc^2)),   rc = 0.1 m,
     Gamma = 2 pi rc u_max / 0.6382 (peak speed u_max = 1 m/s at rho = 1.121 rc),
 
-DFSPH, the "standard" viscosity nu = 0.01 (SPlisHSPlasH's "Standard viscosity", whose wall term is off by
-default, so warpsph's walls are free-slip), CFL 0.4 (SPlisHSPlasH's cflFactor 1: its step is cflFactor 0.4 (2r) /
-v_max, compare_dam_break_peer.py), dt <= 5 ms (SPlisHSPlasH: at most warpsph's mean step, which its
-explicit viscous limit 0.06 (2r)^2 / nu holds to 2.4 ms at 50 x 50, so both take about as many steps), and prints the kinetic energy left at
---end-time (KE(t) / KE(0)) for classical SPH and the micropolar model (SPlisHSPlasH's "Bender et al. 2017"
-with its dam-break settings: vorticity nu_t 0.1, viscosityOmega 0.05, inertiaInverse 0.5; warpsph's
-published form with transfer_coefficient 0.1, inverse_microinertia 0.5, angular_xsph = 0.05 x 0.5).
-The box: warpsph's wall particles (2 layers) outside [0, 1]^2; SPlisHSPlasH's volume map (its 2D examples'
-boundary) of the box [-2r, 1 + 2r]^2, 3r from the outer particle rows as in its 2D dam break: its volume
-map keeps particle centres about r inside the mesh, so a mesh on [0, 1]^2 or [-r, 1 + r]^2 overlaps the
-outer rows (density up to 1400 kg/m^3 there at 20 x 20 and the resting box blows up), while
-[-2r, 1 + 2r]^2 leaves it at rest (|v| < 0.03 m/s after 0.1 s). Its boundary particles (Akinci 2012, as
-compare_dam_break_peer.py uses) do not hold a completely filled 2D box at rest (2.8 m/s after 0.05 s).
+DFSPH, the "standard" viscosity nu = 0.01 (SPlisHSPlasH's "Standard viscosity", whose wall term is off
+by default, so warpsph's walls are free-slip), CFL 0.4 (SPlisHSPlasH's cflFactor 1: its step is
+cflFactor 0.4 (2r) / v_max, compare_dam_break_peer.py), dt <= 5 ms (SPlisHSPlasH: at most warpsph's
+mean step, which warpsph's explicit viscous limit 0.06 (2r)^2 / nu holds to 2.4 ms at 50 x 50, so both
+take about as many steps), and prints the kinetic energy left at --end-time (KE(t) / KE(0)) for
+classical SPH and the micropolar model (SPlisHSPlasH's "Bender et al. 2017" with its dam-break
+settings: vorticity nu_t 0.1, viscosityOmega 0.05, inertiaInverse 0.5; warpsph's published form with
+transfer_coefficient 0.1, inverse_microinertia 0.5, angular_xsph = 0.05 x 0.5).
+
+The box: warpsph's wall particles (2 layers) outside [0, 1]^2; SPlisHSPlasH's volume map (its 2D
+examples' boundary) of the box [-2r, 1 + 2r]^2, 3r from the outer particle rows as in its 2D dam
+break. A mesh on [0, 1]^2 or [-r, 1 + r]^2 overlaps the outer rows in its volume map (density up to
+1400 kg/m^3 there at 20 x 20, and the resting box blows up); [-2r, 1 + 2r]^2 leaves the resting box at
+rest (|v| < 0.03 m/s after 0.1 s). Its boundary particles (Akinci 2012, compare_dam_break_peer.py's
+choice) do not hold a completely filled 2D box at rest (2.8 m/s after 0.05 s).
 
   python scripts/compare_box_vortex_peer.py --n 50 --end-time 2 --csv results/validation.csv
 
