@@ -19,8 +19,8 @@ largest resident set of each child) and warpsph's after-import baseline (a proce
 warpsph, Warp and USD and initialises Warp), and appends its rows to results/benchmark.csv:
 
   python scripts/benchmark.py --peer --pairs 5
-On the CPU, scenes of 8,000 fluid particles or more split their per-particle kernels over the cores
-(warpsph/parallel.py); WARPSPH_CPU_THREADS=1 times the serial code.
+On the CPU, scenes of 1,000 fluid particles or more split their per-particle kernels over the cores,
+the captured step as one graph per thread (warpsph/parallel.py); WARPSPH_CPU_THREADS=1 times the serial code.
 """
 from __future__ import annotations
 
@@ -163,7 +163,7 @@ def main() -> int:
     ap.add_argument("--end-time", type=float, default=1.0, help="simulated seconds per run")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--graph", choices=["auto", "on", "off"], nargs="+", default=["auto"],
-                    help="step graph capture (auto: on a GPU and for CPU scenes that run on one thread); several values time each")
+                    help="step graph capture (auto: on a GPU and on the CPU); several values time each")
     ap.add_argument("--vorticity", choices=["none", "confinement", "micropolar"], nargs="+", default=["none"])
     ap.add_argument("--scene", default="dam_break", help="shipped scene to time (dam_break, dam_break_obstacle, ...)")
     ap.add_argument("--sampling", action="store_true", help="also time the obstacle surface sampling of the shipped scenes (uncached)")

@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--format", type=_format_list, metavar="usd,vtp,ply", help="files to write (comma list; default: "
                      "output.formats, usd): the USD animation and per-frame <stem>.frames/<stem>.NNNN.vtp (ParaView) / .ply (Houdini)")
     run.add_argument("--graph", choices=("auto", "on", "off"), default="auto",
-                     help="capture the step into a graph and replay it (a CUDA graph on a GPU); auto: on a GPU and for CPU scenes that run on one thread")
+                     help="capture the step into a graph and replay it (a CUDA graph on a GPU); auto: on a GPU and on the CPU (one graph per thread)")
     run.add_argument("--output", "-o", help="output .usdc or .usda (default: <scene name>.usdc in the current directory)")
     run.add_argument("--end-time", type=_positive_float("--end-time"), help="simulated seconds (overrides simulation.end_time)")
     run.add_argument("--fps", type=_positive_float("--fps"), help="output frames per second (overrides simulation.fps)")

@@ -30,11 +30,10 @@ class Simulation:
 
     `step()` advances one adaptive time step; `run()` integrates to the end time writing frames;
     `fluid_numpy()` / `set_fluid_numpy()` read and script the particles in stable id order.
-    graph: "on" captures the step into a graph once and replays it (a CUDA graph on a GPU, Warp's
-    recorded CPU graph on the CPU; the results of eager steps on one thread bit for bit, with fewer
-    launches and host waits), "off" launches every kernel from Python. "auto" (default) is "on" on a GPU with
-    CUDA 12.4+ and on the CPU for scenes that run on one thread anyway; "off" for CPU scenes split
-    over several cores (parallel.py), which a one-thread replay would slow down (solvers/base.py).
+    graph: "on" captures the step into a graph once and replays it (a CUDA graph on a GPU; on the CPU
+    Warp's recorded CPU graphs, one per thread, replayed together (parallel.py); the results of the
+    eager steps bit for bit, with fewer launches and host waits), "off" launches every kernel from
+    Python. "auto" (default) is "on" on a GPU with CUDA 12.4+ and on the CPU.
     """
 
     def __init__(self, scene, device: str = "cpu", *, profile: bool = False, graph: str = "auto"):
