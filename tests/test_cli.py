@@ -233,6 +233,24 @@ def test_the_summary_says_how_many_steps_replayed_the_step_graph(tmp_path, capsy
             assert replayed == steps - 1 > 0
 
 
+def test_an_existing_checkpoint_is_never_replaced(tmp_path, monkeypatch, capsys):
+    """A run with --checkpoint-every whose <output>.checkpoint.npz is already there (a killed run's, say, its
+    USD deleted since) takes the next free name x.1.* and says so: the old checkpoint keeps its bytes.
+    --overwrite replaces it."""
+    monkeypatch.chdir(tmp_path)
+    path = write(tmp_path, "tiny.toml", GOOD)
+    old = tmp_path / "x.checkpoint.npz"
+    old.write_bytes(b"a checkpoint the user keeps")
+    assert cli(["run", str(path), "-o", "x.usdc", "--end-time", "0.05", "--checkpoint-every", "1"]) == 0
+    said = capsys.readouterr()
+    notice = [line for line in (said.out + said.err).splitlines() if "instead" in line]
+    assert len(notice) == 1 and "x.checkpoint.npz" in notice[0] and "writing x.1.usdc" in notice[0], said
+    assert old.read_bytes() == b"a checkpoint the user keeps"
+    assert (tmp_path / "x.1.checkpoint.npz").stat().st_size > 0 and not (tmp_path / "x.usdc").exists()
+    assert cli(["run", str(path), "-o", "x.usdc", "--end-time", "0.05", "--checkpoint-every", "1", "--overwrite", "-q"]) == 0
+    assert old.read_bytes()[:2] == b"PK"  # now the run's own (.npz is a zip)
+
+
 def test_checkpoint_and_resume_continue_the_frames_bit_for_bit(tmp_path, monkeypatch, capsys):
     """--checkpoint-every 2 to 0.15 s writes x.checkpoint.npz (frame 3, the last); --resume it to 0.3 s
     writes x.1.usdc with frames 3..6, and frame 6 equals frame 6 of one uninterrupted run to 0.3 s

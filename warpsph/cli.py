@@ -273,13 +273,15 @@ def _create_exclusive(path: Path):
     return st.st_dev, st.st_ino
 
 
-def reserve_outputs(requested: str | None, scene, *, overwrite: bool, surface: bool = False) -> Outputs:
+def reserve_outputs(requested: str | None, scene, *, overwrite: bool, surface: bool = False, checkpoint: bool = False) -> Outputs:
     """The output USD and its diagnostics CSV, reserved together before anything is built: both names
     are created empty with O_EXCL, so an existing file is never replaced and two runs started together
     never share a name. If either exists, the next free pair `name.N` is taken and a line says so.
     With `overwrite`, the requested names are used as they are (not directories). Stale private files of
     killed runs of these names are removed first. `surface`: the surface layer <name>.surface.usdc is
-    reserved with them (a third name of the same `name.N`)."""
+    reserved with them (a third name of the same `name.N`). `checkpoint`: a name whose checkpoint
+    <name>.checkpoint.npz exists is passed over too (the run writes that file later, whole, by rename;
+    an existing one, say a killed run's, is kept)."""
     from .diagnostics import diagnostics_path
     from .io.frames import FRAME_FORMATS, clear_frame_files, frames_dir
     from .io.surface import surface_output_path
@@ -328,6 +330,8 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool, surface: b
         frames = frames_dir(usd) if want_frames else None
         if frames is not None and frames.exists():
             continue  # another run's frame files
+        if checkpoint and usd.with_suffix(".checkpoint.npz").exists():
+            continue  # another run's checkpoint
         usd_id = _create_exclusive(usd)
         if usd_id is None:
             continue
@@ -346,7 +350,7 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool, surface: b
         notice = ""
         if k:
             first = ([path] + ([diagnostics_path(path)] if csv is not None else []) + ([surface_output_path(path)] if srf else [])
-                     + ([frames_dir(path)] if frames else []))
+                     + ([frames_dir(path)] if frames else []) + ([path.with_suffix(".checkpoint.npz")] if checkpoint else []))
             existing = [str(p) for p in first if p.exists()] or [str(path)]
             notice = (f"warpsph: {' and '.join(existing)} {'exist' if len(existing) > 1 else 'exists'}; writing {usd}"
                       + (f" and {csv}" if csv is not None else "") + (f" and {srf}" if srf is not None else "")
@@ -487,7 +491,7 @@ def cmd_run(args) -> int:
         from .io.surface import require_surface
 
         require_surface(scene.path, scene.simulation.dimension, "--surface" if args.surface else "output.surface.during_run")
-    outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite, surface=surface)
+    outputs = reserve_outputs(args.output, scene, overwrite=args.overwrite, surface=surface, checkpoint=args.checkpoint_every is not None)
     try:
         return _run(args, scene, outputs.usd, outputs.notice, surface=outputs.surface or False)
     finally:
