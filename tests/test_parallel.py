@@ -102,3 +102,38 @@ def test_slot_sum_adds_as_numpy_does():
             for k in range(50):
                 wp.launch(total, 1, [wp.array(padded[k], dtype=float, device="cpu"), stride], [out, k], device="cpu")
             np.testing.assert_array_equal(out.numpy(), values.sum(axis=1))
+
+
+def test_a_split_step_whose_thread_stops_raises_instead_of_hanging(monkeypatch):
+    """If one thread of a split step stops (here: its graph holds one barrier fewer than the other's), the
+    waiting thread gives the step up after BARRIER_TIMEOUT_S [s] (by the C library's clock), every later
+    barrier passes at once, and `replay_split` raises SplitStepError: a replay never hangs."""
+    import time
+
+    import warp as wp
+
+    from warpsph.errors import WarpsphError
+
+    monkeypatch.setattr(parallel, "BARRIER_TIMEOUT_S", 1.0)
+    x = wp.zeros(8, dtype=float, device="cpu")
+    graphs = []
+    for k in range(2):
+        with parallel.split_capture(k, 2), wp.ScopedCapture(device="cpu", force_module_load=False) as capture:
+            parallel.once(x.fill_, 1.0)  # thread 0 fills, then both wait at the barrier
+            if k == 0:
+                parallel.barrier()  # a second barrier that thread 1 never reaches
+                parallel.once(x.fill_, 2.0)
+        graphs.append(capture.graph)
+    t0 = time.perf_counter()
+    with pytest.raises(parallel.SplitStepError, match="waited more than 1 s") as info:
+        parallel.replay_split(graphs)
+    assert time.perf_counter() - t0 < 10.0
+    assert isinstance(info.value, WarpsphError)
+    # a well-formed split step replays normally afterwards
+    good = []
+    for k in range(2):
+        with parallel.split_capture(k, 2), wp.ScopedCapture(device="cpu", force_module_load=False) as capture:
+            parallel.once(x.fill_, 3.0)
+        good.append(capture.graph)
+    parallel.replay_split(good)
+    np.testing.assert_array_equal(x.numpy(), 3.0)

@@ -203,19 +203,35 @@ def launch_particles(kernel, n: int, inputs, outputs=(), *, device, per_range=()
 
 # --- the step on every thread: split capture and replay ----------------------------------------------
 
+BARRIER_TIMEOUT_S = 600.0  # a thread that waits this long at one barrier gives the step up (the others stopped)
+
 _BARRIER_SNIPPET = """
     int* c = (int*)counter.data;
+    if (__atomic_load_n(c + 2, __ATOMIC_ACQUIRE) != 0)
+        return 0;
     int gen = __atomic_load_n(c + 1, __ATOMIC_ACQUIRE);
     if (__atomic_add_fetch(c, 1, __ATOMIC_ACQ_REL) == threads) {
         __atomic_store_n(c, 0, __ATOMIC_RELAXED);
         __atomic_store_n(c + 1, gen + 1, __ATOMIC_RELEASE);
     } else {
         long spins = 0;
+        long start = 0;
         while (__atomic_load_n(c + 1, __ATOMIC_ACQUIRE) == gen) {
 #if defined(__x86_64__) || defined(__i386__)
             __builtin_ia32_pause();
 #endif
-            if (yield_fn != 0 && ++spins > 20000) { ((void (*)(void))yield_fn)(); }
+            if (++spins > 20000 && yield_fn != 0) {
+                ((void (*)(void))yield_fn)();
+                if (clock_fn != 0 && (spins & 1023) == 0) {
+                    long now = ((long (*)(long*))clock_fn)(0);
+                    if (start == 0)
+                        start = now;
+                    else if (now - start > timeout_s || __atomic_load_n(c + 2, __ATOMIC_ACQUIRE) != 0) {
+                        __atomic_store_n(c + 2, 1, __ATOMIC_RELEASE);
+                        return 0;
+                    }
+                }
+            }
         }
     }
     return 0;
@@ -223,22 +239,24 @@ _BARRIER_SNIPPET = """
 
 
 @wp.func_native(_BARRIER_SNIPPET)
-def _barrier_wait(counter: wp.array(dtype=int), threads: int, yield_fn: wp.uint64) -> int:
-    """Wait until `threads` threads have arrived (counter: [arrived, generation]); spins, then yields the core
-    through `yield_fn` (the address of the C library's sched_yield, 0: spin only)."""
+def _barrier_wait(counter: wp.array(dtype=int), threads: int, yield_fn: wp.uint64, clock_fn: wp.uint64, timeout_s: int) -> int:
+    """Wait until `threads` threads have arrived (counter: [arrived, generation, given up]); spins, then
+    yields the core through `yield_fn` (the C library's sched_yield, 0: spin only). A thread that waits
+    longer than timeout_s [s] by `clock_fn` (the C library's time) sets counter[2] = 1, and from then on
+    every barrier of the step passes at once, so that no replay hangs (`replay_split` raises)."""
     ...
 
 
 @wp.kernel
-def barrier_kernel(counter: wp.array(dtype=int), threads: int, yield_fn: wp.uint64):
+def barrier_kernel(counter: wp.array(dtype=int), threads: int, yield_fn: wp.uint64, clock_fn: wp.uint64, timeout_s: int):
     """One thread of a split step waits here for the others (CPU only; launched with dim = 1)."""
-    _barrier_wait(counter, threads, yield_fn)
+    _barrier_wait(counter, threads, yield_fn, clock_fn, timeout_s)
 
 
-def _sched_yield_address() -> int:
+def _libc_address(name: str) -> int:
     try:
-        return int(ctypes.cast(ctypes.CDLL(None).sched_yield, ctypes.c_void_p).value or 0)
-    except (OSError, AttributeError):  # no C library symbol (Windows): spin only
+        return int(ctypes.cast(getattr(ctypes.CDLL(None), name), ctypes.c_void_p).value or 0)
+    except (OSError, AttributeError, TypeError):  # no C library symbol (Windows): spin only, no time limit
         return 0
 
 
@@ -248,18 +266,19 @@ _barrier_counters: dict = {}
 def _barrier_counter(device) -> wp.array:
     key = str(wp.get_device(device))
     if key not in _barrier_counters:
-        _barrier_counters[key] = wp.zeros(2, dtype=int, device=device)
+        _barrier_counters[key] = wp.zeros(3, dtype=int, device=device)
     return _barrier_counters[key]
 
 
-_yield_address = None
+_libc = None  # (sched_yield, time) addresses, 0 where there is none
 
 
 def barrier(device="cpu") -> None:
     """In a split capture: every thread waits here for the others (nothing otherwise)."""
     if _split is None:
         return
-    wp.launch(barrier_kernel, dim=1, inputs=[_barrier_counter(device), _split[1], wp.uint64(_yield_address)], device=device)
+    wp.launch(barrier_kernel, dim=1, inputs=[_barrier_counter(device), _split[1], wp.uint64(_libc[0]), wp.uint64(_libc[1]),
+                                             int(BARRIER_TIMEOUT_S)], device=device)
 
 
 def once(operation, *args, **kwargs):
@@ -301,6 +320,10 @@ def run_if(condition: wp.array, body) -> None:
     barrier()
 
 
+class SplitStepError(WarpsphError):
+    """The threads of a split step lost each other (one stopped): the replayed step is not valid."""
+
+
 def split_threads(n: int, device) -> int:
     """How many graphs a captured step of n particles is split into: the particle ranges of a launch
     (1 on CUDA and for small scenes)."""
@@ -310,11 +333,11 @@ def split_threads(n: int, device) -> int:
 @contextlib.contextmanager
 def split_capture(k: int, threads: int):
     """Within the block (one `wp.ScopedCapture`) the launches record thread k's part of a `threads`-thread step."""
-    global _split, _yield_address
+    global _split, _libc
     if _split is not None:
         raise RuntimeError("split captures do not nest")
-    if _yield_address is None:
-        _yield_address = _sched_yield_address()
+    if _libc is None:
+        _libc = (_libc_address("sched_yield"), _libc_address("time"))
     _barrier_counter("cpu")  # allocated before the capture (an array made during a capture belongs to that graph)
     _split = (int(k), int(threads))
     try:
@@ -328,8 +351,12 @@ def replay_split(graphs) -> None:
     if len(graphs) == 1:
         wp.capture_launch(graphs[0])
         return
-    _barrier_counter("cpu").zero_()  # (a replay starts with no thread waiting)
+    counter = _barrier_counter("cpu")
+    counter.zero_()  # (a replay starts with no thread waiting)
     pending = [_executor(len(graphs) - 1).submit(wp.capture_launch, g) for g in graphs[1:]]
     wp.capture_launch(graphs[0])
     for f in pending:
         f.result()
+    if int(counter.numpy()[2]) != 0:
+        raise SplitStepError(f"a thread of the step split over {len(graphs)} threads waited more than {BARRIER_TIMEOUT_S:g} s for the "
+                             f"others (they stopped); the step's results are not valid (WARPSPH_CPU_THREADS=1 runs on one thread)")
