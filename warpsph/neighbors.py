@@ -71,6 +71,21 @@ def gather_neighbors(grid: wp.uint64, y: wp.vec3, points: wp.array(dtype=wp.vec3
     return c
 
 
+@wp.func
+def unreachable(x: wp.vec3, lo: wp.vec3, h: float, near: wp.array(dtype=wp.uint8), near_dims: wp.vec3i) -> bool:
+    """Whether x lies in a cell (size h from lo) that `NeighborList.mark_reachable_cells` left unmarked: no
+    point within h (False without a mask, near_dims[0] = 0, and outside the masked box)."""
+    if near_dims[0] == 0:
+        return False
+    p = (x - lo) / h
+    cx = int(wp.floor(p[0]))
+    cy = int(wp.floor(p[1]))
+    cz = int(wp.floor(p[2]))
+    if cx < 0 or cy < 0 or cz < 0 or cx >= near_dims[0] or cy >= near_dims[1] or cz >= near_dims[2]:
+        return False
+    return near[(cz * near_dims[1] + cy) * near_dims[0] + cx] == wp.uint8(0)
+
+
 @wp.kernel
 def query_neighbors(first: int, grid: wp.uint64, query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3),
                     lo: wp.vec3, hi: wp.vec3, period: wp.vec3, h: float, exclude_self: int, stride: int,
@@ -82,16 +97,9 @@ def query_neighbors(first: int, grid: wp.uint64, query: wp.array(dtype=wp.vec3),
     i = first + wp.tid()
     x = query[i]
     c = int(0)
-    if near_dims[0] > 0:
-        p = (x - lo) / h
-        cx = int(wp.floor(p[0]))
-        cy = int(wp.floor(p[1]))
-        cz = int(wp.floor(p[2]))
-        inside = cx >= 0 and cy >= 0 and cz >= 0 and cx < near_dims[0] and cy < near_dims[1] and cz < near_dims[2]
-        if inside:
-            if near[(cz * near_dims[1] + cy) * near_dims[0] + cx] == wp.uint8(0):
-                counts[i] = 0
-                return
+    if unreachable(x, lo, h, near, near_dims):
+        counts[i] = 0
+        return
     periodic = period[0] > 0.0 or period[1] > 0.0 or period[2] > 0.0
     excluded = int(-1)
     if exclude_self != 0:
@@ -194,15 +202,9 @@ def cell_query_kernel(first: int, query: wp.array(dtype=wp.vec3), sorted_points:
     (the true count kept past the stride), reading the cells of each y, z row within h as one run."""
     i = first + wp.tid()
     x = query[i]
-    if near_dims[0] > 0:
-        p = (x - near_lo) / h
-        nx = int(wp.floor(p[0]))
-        ny = int(wp.floor(p[1]))
-        nz = int(wp.floor(p[2]))
-        if nx >= 0 and ny >= 0 and nz >= 0 and nx < near_dims[0] and ny < near_dims[1] and nz < near_dims[2]:
-            if near[(nz * near_dims[1] + ny) * near_dims[0] + nx] == wp.uint8(0):
-                counts[i] = 0
-                return
+    if unreachable(x, near_lo, h, near, near_dims):
+        counts[i] = 0
+        return
     excluded = int(-1)
     if exclude_self != 0:
         excluded = i
@@ -243,14 +245,12 @@ class CellList:
     whether a box is small enough to store every cell."""
 
     def __init__(self, lo, hi, h: float, device):
-        self.h = float(h)
         self.inv = float(np.float32(1.0) / np.float32(h))  # HashGrid's float32 1 / cell width
         self.base, self.dims = self._lattice(lo, hi, h)
         self.cell_count = int(np.prod(self.dims))
         self.device = device
         self.start = wp.zeros(self.cell_count + 1, dtype=int, device=device)
         self.keys = self.ids = self.sorted_points = None
-        self.count = 0
 
     @staticmethod
     def _lattice(lo, hi, h: float):
@@ -270,7 +270,6 @@ class CellList:
             self.keys = wp.empty(2 * max(n, 1), dtype=int, device=self.device)  # (the radix sort's scratch half)
             self.ids = wp.empty(2 * max(n, 1), dtype=int, device=self.device)
             self.sorted_points = wp.empty(max(n, 1), dtype=wp.vec3, device=self.device)
-        self.count = n
         if n == 0:
             return
         base, dims = wp.vec3i(*[int(b) for b in self.base]), wp.vec3i(*[int(d) for d in self.dims])

@@ -59,6 +59,16 @@ PARAMETERS = (
 )
 
 
+@wp.func
+def dfsph_factor(sum_grad: wp.vec3, sum_sq: float) -> float:
+    """factor_i = 1 / (|sum_j m_j gradW_ij|^2 + sum_j |m_j gradW_ij|^2) (module docstring), 0 without neighbours."""
+    denom = wp.dot(sum_grad, sum_grad) + sum_sq
+    f = float(0.0)
+    if denom > 1.0e-9:
+        f = 1.0 / denom
+    return f
+
+
 @wp.kernel
 def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: int, density: wp.array(dtype=float), factor: wp.array(dtype=float),
                                 neighbor_count: wp.array(dtype=int), excess_sum: wp.array(dtype=float)):
@@ -84,14 +94,10 @@ def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: 
         rho += ctx.boundary_psi[b] * ctx.boundary_w[n]
         sum_grad += ctx.boundary_psi[b] * ctx.boundary_grad[n]
         n += 1
-    denom = wp.dot(sum_grad, sum_grad) + sum_sq
-    f = float(0.0)
-    if denom > 1.0e-9:
-        f = 1.0 / denom
     density[i] = rho
     if accumulate_excess != 0:
         wp.atomic_add(excess_sum, 0, rho - ctx.rest_density)
-    factor[i] = f
+    factor[i] = dfsph_factor(sum_grad, sum_sq)
     neighbor_count[i] = (ctx.fluid_offsets[i + 1] - ctx.fluid_offsets[i]) + (ctx.boundary_offsets[i + 1] - ctx.boundary_offsets[i])
 
 
@@ -122,11 +128,7 @@ def dfsph_corrected_gradient_factor_kernel(first: int, ctx: SPHContext, correcti
         boundary_grad[n] = g
         sum_grad += ctx.boundary_psi[ctx.boundary_indices[n]] * g
         n += 1
-    denom = wp.dot(sum_grad, sum_grad) + sum_sq
-    f = float(0.0)
-    if denom > 1.0e-9:
-        f = 1.0 / denom
-    factor[i] = f
+    factor[i] = dfsph_factor(sum_grad, sum_sq)
 
 
 @wp.kernel
