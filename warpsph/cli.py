@@ -273,6 +273,35 @@ def _create_exclusive(path: Path):
     return st.st_dev, st.st_ino
 
 
+@dataclass
+class _RunNames:
+    """The names one run writes beside its USD: the diagnostics CSV and the surface layer (files reserved
+    with O_EXCL), the frames folder (made exclusively), and the names that must not exist for the USD's
+    name to be free (its clips folders, its checkpoint, written later by rename)."""
+
+    usd: Path
+    csv: Path | None
+    surface: Path | None
+    frames: Path | None
+    checkpoint: Path | None
+
+    @classmethod
+    def of(cls, usd: Path, *, csv: bool, surface: bool, frames: bool, checkpoint: bool) -> "_RunNames":
+        from .diagnostics import diagnostics_path
+        from .io.frames import frames_dir
+        from .io.surface import surface_output_path
+
+        return cls(usd, diagnostics_path(usd) if csv else None, surface_output_path(usd) if surface else None,
+                   frames_dir(usd) if frames else None, usd.with_suffix(".checkpoint.npz") if checkpoint else None)
+
+    def files(self) -> list:
+        return [p for p in (self.usd, self.csv, self.surface) if p is not None]
+
+    def taken_if_present(self) -> list:
+        clips = [p.with_name(p.name + ".clips") for p in (self.usd, self.surface) if p is not None]
+        return clips + [p for p in (self.frames, self.checkpoint) if p is not None]
+
+
 def reserve_outputs(requested: str | None, scene, *, overwrite: bool, surface: bool = False, checkpoint: bool = False) -> Outputs:
     """The output USD and its diagnostics CSV, reserved together before anything is built: both names
     are created empty with O_EXCL, so an existing file is never replaced and two runs started together
@@ -282,8 +311,7 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool, surface: b
     reserved with them (a third name of the same `name.N`). `checkpoint`: a name whose checkpoint
     <name>.checkpoint.npz exists is passed over too (the run writes that file later, whole, by rename;
     an existing one, say a killed run's, is kept)."""
-    from .diagnostics import diagnostics_path
-    from .io.frames import FRAME_FORMATS, clear_frame_files, frames_dir
+    from .io.frames import FRAME_FORMATS, clear_frame_files
     from .io.surface import surface_output_path
     from .io.usd import remove_stale_private_files
 
@@ -307,55 +335,41 @@ def reserve_outputs(requested: str | None, scene, *, overwrite: bool, surface: b
         remove_stale_private_files(surface_output_path(path))
     want_csv = scene.output.diagnostics
     want_frames = any(f in FRAME_FORMATS for f in scene.output.formats)
+
+    def names_of(usd: Path) -> _RunNames:
+        return _RunNames.of(usd, csv=want_csv, surface=surface, frames=want_frames, checkpoint=checkpoint)
+
     if overwrite:
-        csv = diagnostics_path(path) if want_csv else None
-        if csv is not None and csv.is_dir():
-            raise _output_error(csv, "the diagnostics file is a directory")
-        frames = frames_dir(path) if want_frames else None
-        if frames is not None:
-            if frames.exists() and not frames.is_dir():
-                raise _output_error(frames, "the frames folder is a file")
-            if frames.is_dir():
-                clear_frame_files(frames, path.stem)  # the frames of the run it replaces
-        srf = surface_output_path(path) if surface else None
-        if srf is not None and srf.is_dir():
-            raise _output_error(srf, "the surface file is a directory")
-        return Outputs(path, csv, frames=frames, surface=srf)
+        names = names_of(path)
+        for file, what in ((names.csv, "the diagnostics file"), (names.surface, "the surface file")):
+            if file is not None and file.is_dir():
+                raise _output_error(file, f"{what} is a directory")
+        if names.frames is not None:
+            if names.frames.exists() and not names.frames.is_dir():
+                raise _output_error(names.frames, "the frames folder is a file")
+            if names.frames.is_dir():
+                clear_frame_files(names.frames, path.stem)  # the frames of the run it replaces
+        return Outputs(path, names.csv, frames=names.frames, surface=names.surface)
     for k in range(10000):
-        usd = path if k == 0 else path.with_name(f"{path.stem}.{k}{path.suffix}")
-        csv = diagnostics_path(usd) if want_csv else None
-        srf = surface_output_path(usd) if surface else None
-        if any(p.with_name(p.name + ".clips").exists() for p in (usd, srf) if p is not None):
-            continue  # the frames of a killed run's file of this name (or of one being written)
-        frames = frames_dir(usd) if want_frames else None
-        if frames is not None and frames.exists():
-            continue  # another run's frame files
-        if checkpoint and usd.with_suffix(".checkpoint.npz").exists():
-            continue  # another run's checkpoint
-        usd_id = _create_exclusive(usd)
-        if usd_id is None:
-            continue
-        csv_id = _create_exclusive(csv) if csv is not None else ()
-        if csv_id is None:
-            Outputs(usd, None, ((usd, usd_id),)).release_unused()
-            continue
-        srf_id = _create_exclusive(srf) if srf is not None else ()
-        if srf_id is None:
-            Outputs(usd, None, ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ())).release_unused()
-            continue
-        created = ((usd, usd_id),) + (((csv, csv_id),) if csv is not None else ()) + (((srf, srf_id),) if srf is not None else ())
-        if frames is not None and not _mkdir_exclusive(frames):
-            Outputs(usd, None, created).release_unused()
-            continue
-        notice = ""
-        if k:
-            first = ([path] + ([diagnostics_path(path)] if csv is not None else []) + ([surface_output_path(path)] if srf else [])
-                     + ([frames_dir(path)] if frames else []) + ([path.with_suffix(".checkpoint.npz")] if checkpoint else []))
-            existing = [str(p) for p in first if p.exists()] or [str(path)]
-            notice = (f"warpsph: {' and '.join(existing)} {'exist' if len(existing) > 1 else 'exists'}; writing {usd}"
-                      + (f" and {csv}" if csv is not None else "") + (f" and {srf}" if srf is not None else "")
-                      + " instead (--overwrite replaces it)")
-        return Outputs(usd, csv, created, notice, frames, surface=srf)
+        names = names_of(path if k == 0 else path.with_name(f"{path.stem}.{k}{path.suffix}"))
+        if any(p.exists() for p in names.taken_if_present()):
+            continue  # a killed run's clips, another run's frame files or checkpoint
+        created = []
+        for file in names.files():
+            ident = _create_exclusive(file)
+            if ident is None:
+                break
+            created.append((file, ident))
+        else:
+            if names.frames is None or _mkdir_exclusive(names.frames):
+                notice = ""
+                if k:
+                    first = names_of(path)
+                    existing = [str(p) for p in (*first.files(), *first.taken_if_present()) if p.exists()] or [str(path)]
+                    notice = (f"warpsph: {' and '.join(existing)} {'exist' if len(existing) > 1 else 'exists'}; writing "
+                              f"{' and '.join(str(f) for f in names.files())} instead (--overwrite replaces it)")
+                return Outputs(names.usd, names.csv, tuple(created), notice, names.frames, surface=names.surface)
+        Outputs(names.usd, None, tuple(created)).release_unused()
     raise _output_error(text, "no free name: name.1 to name.9999 exist")
 
 
