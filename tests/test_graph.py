@@ -122,7 +122,7 @@ def test_a_reallocated_neighbour_list_is_captured_again():
     captures = graph.solver.graph_captures
     for sim in (eager, graph):  # shrink it again mid-run: the next search grows it anew
         sim.solver.fluid_neighbors.stride = 4
-        sim.solver.fluid_neighbors.scratch = None
+        sim.solver.fluid_neighbors._scratch.array = None  # (the scratch both lists share)
     steps(eager, 5), steps(graph, 5)
     assert graph.solver.graph_captures > captures
     assert_same_state(eager, graph)

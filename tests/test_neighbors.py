@@ -89,13 +89,12 @@ def csr(nl, n):
     total = int(off[-1])
     assert nl.total == total
     i = np.repeat(np.arange(n), np.diff(off))
-    return (i, nl.indices.numpy()[:total], nl.pair_x.numpy()[:total].astype(np.float64),
-            nl.pair_w.numpy()[:total].astype(np.float64), nl.pair_grad.numpy()[:total].astype(np.float64))
+    return i, nl.indices.numpy()[:total], nl.pair_grad.numpy()[:total].astype(np.float64)
 
 
 def check_against_brute_force(nl, query, points, *, d, period, exclude_self):
     n = len(query)
-    i, j, px, pw, pg = csr(nl, n)
+    i, j, pg = csr(nl, n)
     pairs = list(zip(i.tolist(), j.tolist()))
     assert len(pairs) == len(set(pairs)), "a pair is listed twice"
     expected, ambiguous = brute_force(query, points, period, H, exclude_self)
@@ -103,15 +102,12 @@ def check_against_brute_force(nl, query, points, *, d, period, exclude_self):
     got = set(pairs)
     assert got - ambiguous == expected - ambiguous, (
         f"missing {sorted(expected - got - ambiguous)[:5]}, extra {sorted(got - expected - ambiguous)[:5]}")
-    # per-pair data: minimum-image x_ij (float32 positions of O(1 m): 4e-7 m), W and gradW of that x_ij
+    # per-pair data: gradW of the minimum-image x_ij (float32 positions of O(1 m))
     ref = min_image(query.astype(np.float64)[i] - points.astype(np.float64)[j], period)
-    np.testing.assert_allclose(px, ref, rtol=0, atol=4e-7)
     assert np.all(np.linalg.norm(ref, axis=1) < H * (1 + AMBIGUOUS))
     k = kernel_normalisation(H, d)
-    np.testing.assert_allclose(pw, cubic_w_numpy(np.linalg.norm(ref, axis=1), H, d), rtol=0, atol=1e-5 * k)
     np.testing.assert_allclose(pg, grad_numpy(ref, H, d), rtol=0, atol=1e-4 * k / H)
     if d == 2:
-        np.testing.assert_array_equal(px[:, 2], 0.0)
         np.testing.assert_array_equal(pg[:, 2], 0.0)
     return len(pairs)
 
@@ -129,16 +125,18 @@ CASES = [
 @pytest.mark.parametrize("d,period", CASES)
 def test_self_list_equals_brute_force(d, period):
     """Fluid->fluid list (exclude_self): CSR pairs = brute-force pairs, minimum image on periodic axes,
-    including points on and 1e-6 m inside the faces; pair_x, pair_w, pair_grad equal x_ij, W, gradW."""
+    including points on and 1e-6 m inside the faces; pair_grad equals gradW of the minimum-image x_ij."""
     x = random_points(400 if d == 2 else 1500, d, [p > 0 for p in period], seed=d * 10 + int(sum(period)))
     nl = build(x, x, d=d, period=period, exclude_self=True)
     pairs = check_against_brute_force(nl, x, x, d=d, period=period, exclude_self=True)
     assert pairs > 10 * len(x)  # the test has substance: ~ n pi h^2 (2D) or 4/3 pi h^3 n (3D) neighbours each
     if any(p > 0 for p in period):
-        # the wrap is exercised: some listed pair is closer as a minimum image than directly
-        i, j, px, _, _ = csr(nl, len(x))
-        direct = x[i].astype(np.float64) - x[j].astype(np.float64)
-        assert np.any(np.abs(direct - px).max(axis=1) > 0.5)
+        # the wrap is exercised: some listed pair is farther than h directly (so only its minimum image
+        # is a neighbour) and has the gradient of the minimum image (checked above), not zero
+        i, j, pg = csr(nl, len(x))
+        direct = np.linalg.norm(x[i].astype(np.float64) - x[j].astype(np.float64), axis=1)
+        wrapped = direct > 0.5
+        assert np.any(wrapped) and np.all(np.linalg.norm(pg[wrapped], axis=1) > 0.0)
 
 
 @pytest.mark.parametrize("d,period", [(2, (1.0, 0.0, 0.0)), (3, (1.0, 1.0, 1.0)), (3, (0.0, 0.0, 0.0))])

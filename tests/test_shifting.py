@@ -259,14 +259,14 @@ def test_compressed_particles_are_left_to_the_pressure_solve(box):
     assert moved[~compressed & (dist < 0.2)].mean() > 0.9
 
 
-def test_a_later_pass_sees_the_pairs_and_density_at_the_moved_positions():
-    """Between passes the solver recomputes x_ij, W_ij, gradW_ij and rho_i of the step's pairs at the
-    moved positions (`refresh_pairs`) instead of searching again. After random moves of up to 0.05 h
-    (a step's largest, 0.1 (2r), over all its passes) in the cavity, the refreshed pair data must equal a fresh build's for
-    every kept pair to float32 round-off, and rho_i must equal the fresh density sum minus the W of the
-    pairs that the moves brought within h (rho_fresh - rho_refreshed = sum over new pairs of m W_ij
-    or psi_b W_ib; two particles closing by at most 0.1 h end beyond 0.9 h, where
-    W / W(0) <= 2 (0.1)^3 = 0.002)."""
+def test_a_later_pass_sees_the_density_at_the_moved_positions():
+    """Between passes the solver keeps the step's pairs and recomputes rho_i at the moved positions
+    (`refresh_pairs`; every pass computes x_ij, W_ij and gradW_ij from the current positions itself)
+    instead of searching again. After random moves of up to 0.05 h (a step's largest, 0.1 (2r), over
+    all its passes) in the cavity, rho_i must equal the fresh density sum minus the W of the pairs that
+    the moves brought within h (rho_fresh - rho_refreshed = sum over new pairs of m W_ij or psi_b W_ib;
+    two particles closing by at most 0.1 h end beyond 0.9 h, where W / W(0) <= 2 (0.1)^3 = 0.002), and
+    the pairs the moves took beyond h add nothing."""
     scene = warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"], overrides=["simulation.particle_radius=0.02"])
     sim = warpsph.Simulation(scene)
     sim.step()
@@ -277,12 +277,13 @@ def test_a_later_pass_sees_the_pairs_and_density_at_the_moved_positions():
     x = state.position.numpy()
     step = rng.normal(size=x.shape) * np.array([1.0, 1.0, 0.0])
     step *= (0.05 * h * rng.random(len(x)) / np.linalg.norm(step, axis=1))[:, None]
-    state.position.assign(x + step.astype(np.float32))
+    moved = (x + step).astype(np.float32)
+    state.position.assign(moved)
 
     def pairs(nl):
         off, idx = nl.offsets.numpy(), nl.indices.numpy()
         rows = np.repeat(np.arange(len(off) - 1), np.diff(off))
-        return {(i, j): n for n, (i, j) in enumerate(zip(rows, idx))}, nl.pair_x.numpy().copy(), nl.pair_w.numpy().copy(), nl.pair_grad.numpy().copy()
+        return set(zip(rows.tolist(), idx[: off[-1]].tolist()))
 
     solver.refresh_pairs(state)
     kept = [pairs(solver.fluid_neighbors), pairs(solver.boundary_neighbors)]
@@ -290,20 +291,15 @@ def test_a_later_pass_sees_the_pairs_and_density_at_the_moved_positions():
     solver.update_neighbors(state)
     solver.compute_density(state)
     fresh = [pairs(solver.fluid_neighbors), pairs(solver.boundary_neighbors)]
-    missing = np.zeros(m.fluid_count)
     psi = m.boundary_psi.numpy()
+    wall = m.boundary_position.numpy()
     w0 = float(warpsph.sph.cubic_w_numpy(0.0, h, 2))
-    compared = 0
-    for (old, ox, ow, og), (new, nx, nw, ng), weight in zip(kept, fresh, (lambda j: m.particle_mass, lambda b: psi[b])):
-        for (i, j), n in new.items():
-            if (i, j) in old:
-                k = old[(i, j)]
-                assert np.abs(ox[k] - nx[n]).max() < 1e-6 * h and abs(ow[k] - nw[n]) < 1e-5 * w0
-                assert np.abs(og[k] - ng[n]).max() < 1e-5 * w0 / h
-                compared += 1
-            else:
-                assert nw[n] < 2e-3 * w0
-                missing[i] += weight(j) * nw[n]
-        assert all(key in new or ow[k] < 2e-3 * w0 for key, k in old.items())  # pairs that left h keep W ~ 0
-    assert compared > 5 * m.fluid_count
+    missing = np.zeros(m.fluid_count)
+    assert sum(len(old & new) for old, new in zip(kept, fresh)) > 5 * m.fluid_count  # the test has substance
+    for old, new, points, weight in zip(kept, fresh, (moved, wall), (lambda j: m.particle_mass, lambda b: psi[b])):
+        assert len(new - old) > 0
+        for i, j in new - old:
+            w = float(warpsph.sph.cubic_w_numpy(np.linalg.norm(moved[i].astype(np.float64) - points[j]), h, 2))
+            assert w < 2e-3 * w0
+            missing[i] += weight(j) * w
     np.testing.assert_allclose(state.density.numpy() - rho_refreshed, missing, atol=1e-3)  # kg/m^3, float32 sums of ~1000

@@ -1,7 +1,9 @@
 """Neighbour search: a cell list (or `warp.HashGrid`) -> CSR neighbour lists, cell reordering, periodic images.
 
 Each step builds one CSR list fluid->fluid and one fluid->boundary; every SPH pass of the step reads
-them instead of querying the grid again.
+them instead of querying the grid again. A list stores, per pair, the neighbour's index and gradW_ij
+(the pressure solve's gradient, 16 bytes a pair); the passes compute x_ij and W_ij from the positions.
+The lists of one step are built one after the other and share one query scratch (`SharedScratch`).
 
 In a box without periodic axes the points are binned into a `CellList`: cells of width h on the same
 lattice as `warp.HashGrid`'s (multiples of h), the points sorted by cell with x fastest (a radix sort)
@@ -20,7 +22,7 @@ import warp as wp
 
 from . import warp_runtime
 from .parallel import launch_particles, once, reduction_array, run_if
-from .sph import KernelParams, store_pair
+from .sph import KernelParams, pair_gradient
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -134,9 +136,11 @@ def neighbor_capacity_kernel(largest: wp.array(dtype=int), offsets: wp.array(dty
 @wp.kernel
 def compact_neighbors(first: int, query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3), scratch: wp.array(dtype=int),
                       counts: wp.array(dtype=int), offsets: wp.array(dtype=int), stride: int, kp: KernelParams,
-                      indices: wp.array(dtype=int), pair_x: wp.array(dtype=wp.vec3), pair_grad: wp.array(dtype=wp.vec3),
-                      pair_w: wp.array(dtype=float)):
-    """Scratch -> CSR, with x_ij, gradW_ij and W_ij per pair, computed once and read by every pass."""
+                      ok: wp.array(dtype=int), needed: wp.array(dtype=int), indices: wp.array(dtype=int), pair_grad: wp.array(dtype=wp.vec3)):
+    """Scratch -> CSR, with gradW_ij per pair; nothing while ok[0] = 0 (the list overflowed its arrays) or
+    needed[0] = 0 (the step reuses the lists): device-side conditions, so a captured search decides alone."""
+    if ok[0] == 0 or needed[0] == 0:
+        return
     i = first + wp.tid()
     start = offsets[i]
     xi = query[i]
@@ -145,7 +149,7 @@ def compact_neighbors(first: int, query: wp.array(dtype=wp.vec3), points: wp.arr
     while c < c_end:
         j = scratch[i * stride + c]
         indices[start + c] = j
-        store_pair(xi, points[j], start + c, kp, pair_x, pair_grad, pair_w)
+        pair_grad[start + c] = pair_gradient(xi, points[j], kp)
         c += 1
 
 
@@ -286,15 +290,34 @@ class CellList:
         return (self.start, self.keys, self.ids, self.sorted_points)
 
 
+class SharedScratch:
+    """The query scratch of lists built one after the other (int32, query_count x stride entries): a list's
+    query fills it and its compaction empties it before the next list's query. Grows only in an eager
+    search (a captured step reads it where it is)."""
+
+    def __init__(self, device):
+        self.device = device
+        self.array = None
+
+    def reserve(self, size: int) -> wp.array:
+        """The buffer, at least `size` entries long."""
+        if self.array is None or self.array.shape[0] < size:
+            self.array = wp.empty(max(size, 1), dtype=int, device=self.device)
+        return self.array
+
+
 class NeighborList:
     """CSR neighbour list of query points among a point set, rebuilt by `build`.
 
     offsets: shape (query_count + 1,), int32; the neighbours of query i are entries offsets[i]:offsets[i+1] of
-    indices (int32 into the point set; self excluded when `exclude_self`), pair_x (x_ij [m], vec3),
-    pair_grad (grad_i W_ij [1/m^(d+1)], vec3) and pair_w (W_ij [1/m^d]).
+    indices (int32 into the point set; self excluded when `exclude_self`) and pair_grad (grad_i W_ij
+    [1/m^(d+1)], vec3, at the build's positions; a solver may overwrite it in place with its corrected
+    gradient for the rest of a step). scratch: a `SharedScratch` shared with the lists built before and
+    after this one (a list of its own when None).
     """
 
-    def __init__(self, *, h: float, lo, hi, period, device, exclude_self: bool, dimension: int, kernel: KernelParams):
+    def __init__(self, *, h: float, lo, hi, period, device, exclude_self: bool, dimension: int, kernel: KernelParams,
+                 scratch: SharedScratch | None = None):
         self.h = float(h)
         self.lo = wp.vec3(*lo)
         self.hi = wp.vec3(*hi)
@@ -314,22 +337,26 @@ class NeighborList:
         self.stride = 48 if dimension == 3 else 24
         self.offsets = None
         self.counts = None
-        self.scratch = None
+        self._scratch = SharedScratch(device) if scratch is None else scratch
         self.total = 0  # pairs of the last eager `search` (a captured search does not update it)
         self._empty = True
         self.largest = reduction_array(int, device)  # one slot per particle range
         self.near = wp.zeros(1, dtype=wp.uint8, device=device)
         self.near_dims = wp.vec3i(0, 0, 0)
+        self._always = wp.ones(1, dtype=int, device=device)  # the compaction's conditions in an eager search
         self._lo_np = np.asarray(lo, dtype=float)
         self._extent = np.asarray(hi, dtype=float) - self._lo_np
         self._allocate_pairs(1)
 
+    @property
+    def scratch(self) -> wp.array | None:
+        """The query scratch this list reads (shared, `SharedScratch`)."""
+        return self._scratch.array
+
     def _allocate_pairs(self, capacity: int) -> None:
         dev = self.device
         self.indices = wp.zeros(capacity, dtype=int, device=dev)
-        self.pair_x = wp.zeros(capacity, dtype=wp.vec3, device=dev)
         self.pair_grad = wp.zeros(capacity, dtype=wp.vec3, device=dev)
-        self.pair_w = wp.zeros(capacity, dtype=float, device=dev)
 
     def mark_reachable_cells(self, points: wp.array) -> None:
         """For a static point set (walls): mark the cells (size h over the domain) within one cell of a
@@ -351,18 +378,16 @@ class NeighborList:
     def build(self, query: wp.array, points: wp.array, *, rebuild_grid: bool = True) -> None:
         """Rebuild the list for `query` points among `points` (both vec3 arrays on this device)."""
         self.search(query, points, rebuild_grid=rebuild_grid)
-        self.compact(query, points)
 
     def search(self, query: wp.array, points: wp.array, *, rebuild_grid: bool = True) -> None:
-        """First half of `build`: grid, queries, counts and offsets, growing the scratch stride and the pair
+        """Grid, queries, counts, offsets and the CSR entries, growing the scratch stride and the pair
         arrays when they are too small. It reads two numbers back (the largest count and the total), so it
-        runs outside a captured step; `compact` then needs no host."""
+        runs outside a captured step (`search_on_device` is the captured form)."""
         n = query.shape[0]
         dev = self.device
         if self.offsets is None or self.offsets.shape[0] != n + 1:
             self.offsets = wp.zeros(n + 1, dtype=int, device=dev)
             self.counts = wp.zeros(max(n, 1), dtype=int, device=dev)
-            self.scratch = None
         self._empty = points.shape[0] == 0 or n == 0
         if self._empty:
             self.offsets.zero_()
@@ -371,8 +396,7 @@ class NeighborList:
         if rebuild_grid:
             self.build_grid(points)
         while True:
-            if self.scratch is None or self.scratch.shape[0] < n * self.stride:
-                self.scratch = wp.empty(n * self.stride, dtype=int, device=dev)
+            self._scratch.reserve(n * self.stride)
             self._query(query, points)
             largest = int(self.largest.numpy().max())
             if largest <= self.stride:
@@ -380,12 +404,12 @@ class NeighborList:
                 self.total = int(self.offsets[n : n + 1].numpy()[0])
                 break
             self.stride = int(largest * 1.25) + 1  # rare: a compressed region; query again with room
-            self.scratch = None
         if self.indices.shape[0] < self.total:
             capacity = int(self.total * 1.25) + 16
             if self.indices.shape[0] < 4 * n:  # a sparse list (a wall list as the fluid reaches the wall): room for 4 pairs a
                 capacity = max(capacity, 2 * self.indices.shape[0], 4 * n)  # particle at once (each growth is a new capture)
             self._allocate_pairs(capacity)
+        self._compact(query, points, self._always, self._always)
 
     @property
     def builds_in_graph(self) -> bool:
@@ -406,9 +430,10 @@ class NeighborList:
                          query_needed: wp.array | None = None, rebuild: bool = True) -> None:
         """`search` on the grid `build_grid` made, with the current stride and pair capacity and no host
         read (capturable): a list that does not fit sets ok[0] = 0 and overflow[slot] = 1
-        (`neighbor_capacity_kernel`) instead of growing. With `query_needed` (int array) the grid query
-        runs only while query_needed[0] != 0; otherwise the counts of the last search stand (the scan
-        stays outside the condition: on CUDA it allocates scratch, which a conditional body may not).
+        (`neighbor_capacity_kernel`) instead of growing, and its entries are not written. With
+        `query_needed` (int array) the grid query and the compaction run only while query_needed[0] != 0;
+        otherwise the lists of the last search stand (the scan stays outside the condition: on CUDA it
+        allocates scratch, which a conditional body may not).
         (The grid is built outside a captured step: on CUDA, Warp's grid update copies the grid's
         description from one host buffer shared by every grid, so two grids rebuilt inside one graph
         would both read the last one's at replay.) A list that `builds_in_graph` bins `points` first when
@@ -429,6 +454,7 @@ class NeighborList:
         once(wp.utils.array_scan, self.counts[:n], self.offsets[1:], inclusive=True)
         once(wp.launch, neighbor_capacity_kernel, dim=1, inputs=[self.largest, self.offsets, n, self.stride, self.indices.shape[0], int(slot)],
                   outputs=[ok, overflow], device=self.device)
+        self._compact(query, points, ok, self._always if query_needed is None else query_needed)
 
     def _query(self, query: wp.array, points: wp.array) -> None:
         """counts, scratch (up to the stride) and `largest` from one grid query per query point."""
@@ -442,18 +468,15 @@ class NeighborList:
                                                            self.exclude_self, self.stride, self.near, self.near_dims],
                          [self.scratch, self.counts, self.largest], device=self.device, per_range=("largest",))
 
-    def compact(self, query: wp.array, points: wp.array) -> None:
-        """Second half of `build`: scratch -> CSR with the pair data (device only; capturable)."""
-        if self._empty:
-            return
-        launch_particles(compact_neighbors, query.shape[0], [query, points, self.scratch, self.counts, self.offsets, self.stride, self.kernel],
-                         [self.indices, self.pair_x, self.pair_grad, self.pair_w], device=self.device)
+    def _compact(self, query: wp.array, points: wp.array, ok: wp.array, needed: wp.array) -> None:
+        """Scratch -> CSR with the pair gradients, unless ok[0] = 0 or needed[0] = 0 (device only; capturable)."""
+        launch_particles(compact_neighbors, query.shape[0], [query, points, self.scratch, self.counts, self.offsets, self.stride, self.kernel,
+                                                             ok, needed], [self.indices, self.pair_grad], device=self.device)
 
     def arrays(self) -> tuple:
         """Every array and launch constant a captured `compact` and the passes reading the list depend on."""
         search = self.cells.arrays() if self.cells is not None else (self.grid.id,)
-        return (self.offsets, self.counts, self.scratch, self.indices, self.pair_x, self.pair_grad, self.pair_w, self.stride, self._empty,
-                self.near, *search)
+        return (self.offsets, self.counts, self.scratch, self.indices, self.pair_grad, self.stride, self._empty, self.near, *search)
 
 
 @wp.kernel

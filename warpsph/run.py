@@ -277,12 +277,13 @@ class Runner:
         planes and meshes (boundary.lattice.exported_box, boundary.mesh.exported_obstacle_vertices;
         docs/surfaces.md)."""
         from .boundary.lattice import exported_box, exported_wall_shift
-        from .boundary.mesh import exported_obstacle_vertices
 
         sim = self.sim
         d, spacing = sim.model.dimension, 2.0 * sim.model.particle_radius
         for g in sim.model.boundary_groups:
             if g.mesh is not None:
+                from .boundary.mesh import exported_obstacle_vertices  # (trimesh: only for scenes with meshes)
+
                 vertices = exported_obstacle_vertices(g.mesh, sim.model.particle_radius, inside=g.inside)
                 writer.add_mesh_obstacle(g.name, vertices, g.mesh.faces, inside=g.inside)
             else:

@@ -44,7 +44,7 @@ import warp as wp
 
 from .boundary.wall_velocity import WallVelocities
 from .parallel import launch_particles, loop_while, once
-from .sph import SPHContext, as_dt_array, corrected_velocity_gradient
+from .sph import SPHContext, as_dt_array, corrected_velocity_gradient, cubic_grad, fluid_offset, wall_offset
 
 wp.set_module_options({"enable_backward": False})
 
@@ -61,16 +61,18 @@ def shift_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), densit
     i = first + wp.tid()
     strength = float(plan[1])
     max_shift = float(plan[2])
+    xi = ctx.fluid_position[i]
     grad_rho = wp.vec3(0.0)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
-        grad_rho += ctx.mass * ctx.fluid_grad[n]
+        grad_rho += ctx.mass * cubic_grad(fluid_offset(ctx, xi, ctx.fluid_indices[n]), ctx.kp)
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
-        grad_rho += ctx.boundary_psi[ctx.boundary_indices[n]] * ctx.boundary_grad[n]
+        b = ctx.boundary_indices[n]
+        grad_rho += ctx.boundary_psi[b] * cubic_grad(wall_offset(ctx, xi, b), ctx.kp)
         n += 1
     dx = wp.vec3(0.0)
     if density[i] >= surface_threshold * ctx.rest_density and density[i] <= compression_threshold * ctx.rest_density:

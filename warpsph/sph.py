@@ -92,23 +92,22 @@ def displacement(xi: wp.vec3, xj: wp.vec3, period: wp.vec3) -> wp.vec3:
 
 
 @wp.func
-def store_pair(xi: wp.vec3, xj: wp.vec3, n: int, kp: KernelParams, pair_x: wp.array(dtype=wp.vec3),
-               pair_grad: wp.array(dtype=wp.vec3), pair_w: wp.array(dtype=float)):
-    """Pair entry n: x_ij (minimum image), gradW_ij, W_ij."""
-    d = displacement(xi, xj, kp.period)
-    pair_x[n] = d
-    pair_grad[n] = cubic_grad(d, kp)
-    pair_w[n] = cubic_w(wp.length(d), kp)
+def pair_gradient(xi: wp.vec3, xj: wp.vec3, kp: KernelParams) -> wp.vec3:
+    """gradW_ij [1/m^(d+1)] of the pair (x_i, x_j), x_ij taken with the minimum-image convention."""
+    return cubic_grad(displacement(xi, xj, kp.period), kp)
 
 
 @wp.struct
 class SPHContext:
     """What every SPH pass reads: kernel constants, fluid constants, this step's CSR lists, walls.
 
-    fluid_offsets/fluid_indices: CSR fluid->fluid neighbours (self excluded), with per pair x_ij [m],
-    gradW_ij and W_ij (fluid_x, fluid_grad, fluid_w) computed once per step (and again after each
-    particle-shifting pass but the last, `SolverBase.refresh_pairs`);
-    boundary_offsets/boundary_indices/boundary_x/boundary_grad/boundary_w: the same fluid->boundary;
+    fluid_offsets/fluid_indices: CSR fluid->fluid neighbours (self excluded); fluid_position: the fluid
+    positions [m] the lists index (the state's, moved in place during the step). A pass computes x_ij
+    (`fluid_offset`, `wall_offset`), W_ij and gradW_ij itself at the current positions: only the
+    pressure solve's gradient is stored, fluid_grad / boundary_grad (gradW_ij at the list's build, which
+    the DFSPH solver may replace in place by its corrected gradient for the rest of the step; read
+    them only in the pressure solve's passes);
+    boundary_offsets/boundary_indices/boundary_grad: the same fluid->boundary;
     boundary_position [m], boundary_velocity [m/s], boundary_psi = rho0 V_b [kg],
     boundary_noslip (1 no-slip, 0 free-slip); boundary_motion_velocity: dx_b/dt of the boundary particles
     themselves [m/s] (zero on walls, sliding lids included; the rigid velocity on moving obstacles);
@@ -123,20 +122,29 @@ class SPHContext:
     dimension: int
     fluid_offsets: wp.array(dtype=int)
     fluid_indices: wp.array(dtype=int)
-    fluid_x: wp.array(dtype=wp.vec3)
+    fluid_position: wp.array(dtype=wp.vec3)
     fluid_grad: wp.array(dtype=wp.vec3)
-    fluid_w: wp.array(dtype=float)
     boundary_offsets: wp.array(dtype=int)
     boundary_indices: wp.array(dtype=int)
-    boundary_x: wp.array(dtype=wp.vec3)
     boundary_grad: wp.array(dtype=wp.vec3)
-    boundary_w: wp.array(dtype=float)
     boundary_position: wp.array(dtype=wp.vec3)
     boundary_velocity: wp.array(dtype=wp.vec3)
     boundary_psi: wp.array(dtype=float)
     boundary_noslip: wp.array(dtype=float)
     boundary_angular_velocity: wp.array(dtype=wp.vec3)
     boundary_motion_velocity: wp.array(dtype=wp.vec3)
+
+
+@wp.func
+def fluid_offset(ctx: SPHContext, xi: wp.vec3, j: int) -> wp.vec3:
+    """x_ij = x_i - x_j [m] to fluid particle j at the current positions (minimum image)."""
+    return displacement(xi, ctx.fluid_position[j], ctx.kp.period)
+
+
+@wp.func
+def wall_offset(ctx: SPHContext, xi: wp.vec3, b: int) -> wp.vec3:
+    """x_ib = x_i - x_b [m] to boundary particle b (minimum image)."""
+    return displacement(xi, ctx.boundary_position[b], ctx.kp.period)
 
 
 @wp.func
@@ -147,6 +155,7 @@ def corrected_velocity_gradient(ctx: SPHContext, i: int, v: wp.array(dtype=wp.ve
     G_i[c, k] = dv_c/dx_k, exact for linear fields on any particle set. In 2D M_i[2, 2] is set to 1;
     where M_i is near-singular (det <= 0.05: a few isolated neighbours) the uncorrected sum is returned."""
     vi = v[i]
+    xi = ctx.fluid_position[i]
     m = wp.mat33(0.0)
     g = wp.mat33(0.0)
     n = ctx.fluid_offsets[i]
@@ -154,16 +163,20 @@ def corrected_velocity_gradient(ctx: SPHContext, i: int, v: wp.array(dtype=wp.ve
     while n < n_end:
         j = ctx.fluid_indices[n]
         vol = ctx.mass / density[j]
-        m -= vol * wp.outer(ctx.fluid_x[n], ctx.fluid_grad[n])
-        g += vol * wp.outer(v[j] - vi, ctx.fluid_grad[n])
+        xij = fluid_offset(ctx, xi, j)
+        gw = cubic_grad(xij, ctx.kp)
+        m -= vol * wp.outer(xij, gw)
+        g += vol * wp.outer(v[j] - vi, gw)
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
         vol = ctx.boundary_psi[b] / ctx.rest_density
-        m -= vol * wp.outer(ctx.boundary_x[n], ctx.boundary_grad[n])
-        g += vol * wp.outer(wall_velocity[b] - vi, ctx.boundary_grad[n])
+        xib = wall_offset(ctx, xi, b)
+        gw = cubic_grad(xib, ctx.kp)
+        m -= vol * wp.outer(xib, gw)
+        g += vol * wp.outer(wall_velocity[b] - vi, gw)
         n += 1
     if ctx.dimension == 2:
         m[2, 2] = 1.0
@@ -178,19 +191,21 @@ def gradient_correction(ctx: SPHContext, i: int, density: wp.array(dtype=float))
     psi_b / rho0): L_i gradW_ij makes sum_j V_j (f_j - f_i) L_i gradW_ij the exact gradient of every
     linear f on any particle set (M_i = I on a full lattice). In 2D M_i[2, 2] = 1. Where M_i is
     near-singular or far from I (det M_i outside [0.5, 2]: a cut support at a free surface, a few
-    isolated neighbours) L_i = I, the uncorrected operator."""
+    isolated neighbours) L_i = I, the uncorrected operator. (Reads the stored gradients: a pass of the
+    pressure solve, before the solver corrects them.)"""
+    xi = ctx.fluid_position[i]
     m = wp.mat33(0.0)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
-        m -= (ctx.mass / density[j]) * wp.outer(ctx.fluid_x[n], ctx.fluid_grad[n])
+        m -= (ctx.mass / density[j]) * wp.outer(fluid_offset(ctx, xi, j), ctx.fluid_grad[n])
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
-        m -= (ctx.boundary_psi[b] / ctx.rest_density) * wp.outer(ctx.boundary_x[n], ctx.boundary_grad[n])
+        m -= (ctx.boundary_psi[b] / ctx.rest_density) * wp.outer(wall_offset(ctx, xi, b), ctx.boundary_grad[n])
         n += 1
     if ctx.dimension == 2:
         m[0, 2] = 0.0
@@ -214,7 +229,8 @@ def gradient_correction_kernel(first: int, ctx: SPHContext, density: wp.array(dt
 @wp.func
 def density_rate_at(ctx: SPHContext, i: int, v: wp.array(dtype=wp.vec3), wall_motion: float) -> float:
     """sum_j m_j v_ij . gradW_ij + sum_b psi_b (v_i - wall_motion dx_b/dt) . gradW_ib [kg/m^3/s]
-    (`density_rate` with wall_motion = 1, `displacement_density_rate` with 0)."""
+    (`density_rate` with wall_motion = 1, `displacement_density_rate` with 0), over the pressure solve's
+    stored gradients (ctx.fluid_grad, ctx.boundary_grad)."""
     vi = v[i]
     rate = float(0.0)
     n = ctx.fluid_offsets[i]
@@ -261,19 +277,20 @@ def curl_velocity(ctx: SPHContext, i: int, x: wp.array(dtype=wp.vec3), v: wp.arr
     (no term): uniform flow along a free-slip wall has no curl.
     """
     vi = v[i]
+    xi = ctx.fluid_position[i]
     c = wp.vec3(0.0)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
-        g = ctx.fluid_grad[n]
+        g = cubic_grad(fluid_offset(ctx, xi, j), ctx.kp)
         c += (ctx.mass / density[j]) * wp.cross(vi - v[j], g)
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
-        g = ctx.boundary_grad[n]
+        g = cubic_grad(wall_offset(ctx, xi, b), ctx.kp)
         c += (ctx.boundary_noslip[b] * ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(vi - ctx.boundary_velocity[b], g)
         n += 1
     return c
@@ -297,7 +314,7 @@ def gradient_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), f: wp.array(dty
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
-        g += ((ctx.mass / density[j]) * (f[j] - f[i])) * ctx.fluid_grad[n]
+        g += ((ctx.mass / density[j]) * (f[j] - f[i])) * cubic_grad(fluid_offset(ctx, x[i], j), ctx.kp)
         n += 1
     grad[i] = g
 
@@ -319,7 +336,7 @@ def divergence_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(d
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
-        d += (ctx.mass / density[j]) * wp.dot(v[j] - v[i], ctx.fluid_grad[n])
+        d += (ctx.mass / density[j]) * wp.dot(v[j] - v[i], cubic_grad(fluid_offset(ctx, x[i], j), ctx.kp))
         n += 1
     div[i] = d
 

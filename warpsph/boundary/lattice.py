@@ -96,7 +96,8 @@ def _shell_grid(coords: list, beyond: list) -> np.ndarray:
             ranges = [np.arange(n) for n in sizes]
             ranges[a] = idx
             parts.append(np.ravel_multi_index([g.ravel() for g in np.meshgrid(*ranges, indexing="ij")], sizes))
-    flat = np.unique(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+    flat = np.sort(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+    flat = flat[np.r_[True, flat[1:] != flat[:-1]]] if len(flat) else flat  # unique (np.unique's first call imports numpy.ma: 45 ms)
     index = np.unravel_index(flat, sizes)
     return np.stack([c[i] for c, i in zip(coords, index)], axis=1) if len(flat) else np.zeros((0, len(coords)))
 

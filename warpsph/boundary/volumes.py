@@ -4,19 +4,22 @@ from __future__ import annotations
 import warp as wp
 
 from ..neighbors import NeighborList
-from ..sph import KernelParams, cubic_w
+from ..sph import KernelParams, cubic_w, displacement
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
 
 @wp.kernel
-def boundary_volume_kernel(offsets: wp.array(dtype=int), pair_w: wp.array(dtype=float), kp: KernelParams, volumes: wp.array(dtype=float)):
+def boundary_volume_kernel(offsets: wp.array(dtype=int), indices: wp.array(dtype=int), points: wp.array(dtype=wp.vec3), kp: KernelParams,
+                           volumes: wp.array(dtype=float)):
+    """volumes[b] = 1 / (W(0) + sum_k W(x_bk)) over b's listed neighbours k [m^d]."""
     b = wp.tid()
+    xb = points[b]
     s = cubic_w(0.0, kp)
     n = offsets[b]
     n_end = offsets[b + 1]
     while n < n_end:
-        s += pair_w[n]
+        s += cubic_w(wp.length(displacement(xb, points[indices[n]], kp.period)), kp)
         n += 1
     volumes[b] = 1.0 / s
 
@@ -29,5 +32,5 @@ def boundary_volumes(points: wp.array, kp: KernelParams, *, lo, hi, period, dime
         return volumes
     nl = NeighborList(h=kp.h, lo=lo, hi=hi, period=period, device=device, exclude_self=True, dimension=dimension, kernel=kp)
     nl.build(points, points)
-    wp.launch(boundary_volume_kernel, dim=n, inputs=[nl.offsets, nl.pair_w, kp], outputs=[volumes], device=device)
+    wp.launch(boundary_volume_kernel, dim=n, inputs=[nl.offsets, nl.indices, points, kp], outputs=[volumes], device=device)
     return volumes

@@ -7,7 +7,7 @@ import warp as wp
 
 from ..params import Param
 from ..parallel import launch_particles
-from ..sph import SPHContext, curl_velocity
+from ..sph import SPHContext, cubic_grad, curl_velocity, fluid_offset
 from .base import ForcePlugin
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -31,12 +31,13 @@ def confinement_curl_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.ve
 def vorticity_location(ctx: SPHContext, i: int, omega_norm: wp.array(dtype=float), density: wp.array(dtype=float)) -> wp.vec3:
     """eta_i = <grad |omega|>_i = sum_j V_j (|omega_j| - |omega_i|) gradW_ij [1/(s m)] (fluid neighbours)."""
     ni = omega_norm[i]
+    xi = ctx.fluid_position[i]
     eta = wp.vec3(0.0)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
-        eta += ((ctx.mass / density[j]) * (omega_norm[j] - ni)) * ctx.fluid_grad[n]
+        eta += ((ctx.mass / density[j]) * (omega_norm[j] - ni)) * cubic_grad(fluid_offset(ctx, xi, j), ctx.kp)
         n += 1
     return eta
 

@@ -10,7 +10,7 @@ import warp as wp
 
 from ..params import Param
 from ..parallel import launch_particles, once
-from ..sph import SPHContext, as_dt_array, curl_velocity, step_dt
+from ..sph import SPHContext, as_dt_array, cubic_grad, cubic_w, curl_velocity, fluid_offset, step_dt, wall_offset
 from .base import ForcePlugin, StateField
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -31,6 +31,7 @@ def spin_terms(ctx: SPHContext, i: int, omega: wp.array(dtype=wp.vec3), density:
     i <-> j, so it leaves sum_i omega_i unchanged)."""
     wi = omega[i]
     vi = ctx.mass / density[i]
+    xi = ctx.fluid_position[i]
     c = wp.vec3(0.0)
     s = wp.vec3(0.0)
     n = ctx.fluid_offsets[i]
@@ -39,14 +40,15 @@ def spin_terms(ctx: SPHContext, i: int, omega: wp.array(dtype=wp.vec3), density:
         j = ctx.fluid_indices[n]
         vol = 0.5 * (vi + ctx.mass / density[j])
         wj = omega[j]
-        c += vol * wp.cross(ctx.fluid_grad[n], wi + wj)
-        s += (vol * ctx.fluid_w[n]) * (wj - wi)
+        xij = fluid_offset(ctx, xi, j)
+        c += vol * wp.cross(cubic_grad(xij, ctx.kp), wi + wj)
+        s += (vol * cubic_w(wp.length(xij), ctx.kp)) * (wj - wi)
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
-        c += (ctx.boundary_noslip[b] * ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(ctx.boundary_grad[n], wi + ctx.boundary_angular_velocity[b])
+        c += (ctx.boundary_noslip[b] * ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(cubic_grad(wall_offset(ctx, xi, b), ctx.kp), wi + ctx.boundary_angular_velocity[b])
         n += 1
     return c, s
 

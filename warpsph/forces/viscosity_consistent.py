@@ -5,7 +5,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..parallel import launch_particles
-from ..sph import SPHContext, corrected_velocity_gradient
+from ..sph import SPHContext, corrected_velocity_gradient, cubic_grad, cubic_w, fluid_offset, wall_offset
 from .viscosity_standard import pair_volume
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -37,6 +37,7 @@ def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dt
     i = first + wp.tid()
     xsph_rate = float(xsph / dt[0])
     vi = v[i]
+    xi = ctx.fluid_position[i]
     gi = grad_v[i]
     eps = 0.01 * ctx.kp.h * ctx.kp.h
     lap = wp.vec3(0.0)
@@ -46,20 +47,20 @@ def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dt
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
-        xij = ctx.fluid_x[n]
+        xij = fluid_offset(ctx, xi, j)
         vol = ctx.mass / density[j]
-        w = laplacian_weight(xij, ctx.fluid_grad[n], vol, eps)
+        w = laplacian_weight(xij, cubic_grad(xij, ctx.kp), vol, eps)
         lap += w * (v[j] - vi + gi * xij)
         moment += w * wp.dot(xij, xij)
-        a += (xsph_rate * pair_volume(ctx.mass, density[i], density[j]) * ctx.fluid_w[n]) * (v[j] - vi)
+        a += (xsph_rate * pair_volume(ctx.mass, density[i], density[j]) * cubic_w(wp.length(xij), ctx.kp)) * (v[j] - vi)
         n += 1
     if nu > 0.0:
         n = ctx.boundary_offsets[i]
         n_end = ctx.boundary_offsets[i + 1]
         while n < n_end:
             b = ctx.boundary_indices[n]
-            xib = ctx.boundary_x[n]
-            w = laplacian_weight(xib, ctx.boundary_grad[n], ctx.boundary_psi[b] / ctx.rest_density, eps)
+            xib = wall_offset(ctx, xi, b)
+            w = laplacian_weight(xib, cubic_grad(xib, ctx.kp), ctx.boundary_psi[b] / ctx.rest_density, eps)
             lap += w * (wall_velocity[b] - vi + gi * xib)
             moment += w * wp.dot(xib, xib)
             n += 1

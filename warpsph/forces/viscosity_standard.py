@@ -6,7 +6,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..parallel import launch_particles
-from ..sph import SPHContext
+from ..sph import SPHContext, cubic_grad, cubic_w, fluid_offset, wall_offset
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -30,6 +30,7 @@ def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
     rho_i = density[i]
     xsph_rate = float(xsph / dt[0])
     vi = v[i]
+    xi = ctx.fluid_position[i]
     eps = 0.01 * ctx.kp.h * ctx.kp.h
     visc = 2.0 * float(ctx.dimension + 2) * nu
     a = wp.vec3(0.0)
@@ -37,22 +38,22 @@ def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
-        xij = ctx.fluid_x[n]
+        xij = fluid_offset(ctx, xi, j)
         vij = vi - v[j]
         vol = pair_volume(ctx.mass, rho_i, density[j])
         r2 = wp.dot(xij, xij)
-        a += (visc * vol * wp.dot(vij, xij) / (r2 + eps)) * ctx.fluid_grad[n]
-        a -= (xsph_rate * vol * ctx.fluid_w[n]) * vij
+        a += (visc * vol * wp.dot(vij, xij) / (r2 + eps)) * cubic_grad(xij, ctx.kp)
+        a -= (xsph_rate * vol * cubic_w(wp.length(xij), ctx.kp)) * vij
         n += 1
     if visc > 0.0:
         n = ctx.boundary_offsets[i]
         n_end = ctx.boundary_offsets[i + 1]
         while n < n_end:
             b = ctx.boundary_indices[n]
-            xib = ctx.boundary_x[n]
+            xib = wall_offset(ctx, xi, b)
             vib = vi - wall_velocity[b]
             vol = ctx.boundary_psi[b] / ctx.rest_density
-            a += (visc * ctx.boundary_noslip[b] * vol * wp.dot(vib, xib) / (wp.dot(xib, xib) + eps)) * ctx.boundary_grad[n]
+            a += (visc * ctx.boundary_noslip[b] * vol * wp.dot(vib, xib) / (wp.dot(xib, xib) + eps)) * cubic_grad(xib, ctx.kp)
             n += 1
     accel[i] = accel[i] + a
 

@@ -28,7 +28,11 @@ import shutil
 import warnings
 
 import numpy as np
-from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdPhysics, Vt
+
+# Crate files are read with pread, not memory-mapped: the writer reads back its own chunks (the merge at
+# close), and mapped pages stay in the process's resident memory (+1 frame of data a frame read).
+os.environ.setdefault("USDC_USE_PREAD", "1")
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdPhysics, Vt  # noqa: E402
 
 from .usd_looks import _CONTAINER_OPACITY, _GREY, MATERIALS, bind_material, colormap, define_materials
 from .usd_publish import _Publishing, _seq, _silent_unlink, remove_stale_private_files

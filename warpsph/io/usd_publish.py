@@ -322,20 +322,31 @@ class _CratePublisher:
             _silent_unlink(p)
 
 
-def _copy_samples(src, dst, path, keep=None):
-    """Copy the time samples of attribute `path` from layer src to dst (spec created as in src), only those
-    at times in `keep` unless it is None; their times."""
-    times = src.ListTimeSamplesForPath(path)
-    if keep is not None:
-        times = [t for t in times if t in keep]
-    if not times:
-        return ()
-    if not dst.GetAttributeAtPath(path):
-        prim = Sdf.CreatePrimInLayer(dst, path.GetPrimPath())
-        Sdf.AttributeSpec(prim, path.name, src.GetAttributeAtPath(path).typeName)
-    for t in times:
+def _sampled_attributes(src, keep=None) -> dict:
+    """{attribute path: its sample times} of layer src, only the times in `keep` unless it is None (paths
+    with no such time left out)."""
+    found = {}
+
+    def visit(path):
+        if path.IsPropertyPath():
+            times = [t for t in src.ListTimeSamplesForPath(path) if keep is None or t in keep]
+            if times:
+                found[path] = set(times)
+
+    src.Traverse(src.pseudoRoot.path, visit)
+    return found
+
+
+def _copy_frame(src, dst, attributes: dict, t) -> None:
+    """Copy the samples at time t of `attributes` (`_sampled_attributes` of src) from layer src to dst,
+    creating each attribute's spec as in src."""
+    for path, times in attributes.items():
+        if t not in times:
+            continue
+        if not dst.GetAttributeAtPath(path):
+            prim = Sdf.CreatePrimInLayer(dst, path.GetPrimPath())
+            Sdf.AttributeSpec(prim, path.name, src.GetAttributeAtPath(path).typeName)
         dst.SetTimeSample(path, t, src.QueryTimeSample(path, t))
-    return times
 
 
 # --------------------------------------------------------------------------- the writer's saving half
@@ -522,16 +533,16 @@ class _Publishing:
             chunk = Sdf.Layer.OpenAsAnonymous(str(self._clips_dir / name))
             if chunk is None:
                 raise OSError(f"cannot read USD chunk {self._clips_dir / name}")
-            times = set()
-            chunk.Traverse(chunk.pseudoRoot.path, lambda p: p.IsPropertyPath() and times.update(
-                _copy_samples(chunk, merged, p, keep)))
+            attributes = _sampled_attributes(chunk, keep)
+            for t in sorted(set().union(*attributes.values())):  # frame by frame: a save releases the frames it wrote
+                _copy_frame(chunk, merged, attributes, t)
+                frames += 1
+                pending += 1
+                if pending * per_frame * _MERGE_GARBAGE_SHARE >= _SAMPLE_LIST_BYTES * attrs * frames:
+                    if not merged.Save():
+                        raise OSError(f"cannot save USD working file {work}")
+                    pending = 0
             chunk = None
-            frames += len(times)
-            pending += len(times)
-            if pending * per_frame * _MERGE_GARBAGE_SHARE >= _SAMPLE_LIST_BYTES * attrs * frames:
-                if not merged.Save():
-                    raise OSError(f"cannot save USD working file {work}")
-                pending = 0
         if not merged.Save():
             raise OSError(f"cannot save USD working file {work}")
         os.replace(work, self.path)

@@ -8,13 +8,13 @@ import numpy as np
 import warp as wp
 
 from ..errors import SimulationError
-from ..neighbors import NeighborList
+from ..neighbors import NeighborList, SharedScratch
 from ..parallel import launch_particles, once, run_if
 from ..forces.base import StepView
 from ..sph import SPHContext, as_dt_array
 from . import common as report_slots
 from .common import (REPORT_OVERFLOW, REPORT_SIZE, SOLVES_SIZE, add_scaled_kernel, begin_step_kernel, advect_kernel, density_kernel, fill_gravity_kernel,
-                     refresh_pairs_density_kernel, step_report_kernel, step_size_kernel, step_stats_kernel)
+                     gated_density_kernel, step_report_kernel, step_size_kernel, step_stats_kernel)
 from .graph import GRAPH_MODES, StepGraph, array_fingerprint, resolve_graph_mode
 
 
@@ -74,8 +74,9 @@ class SolverBase:
         dev = model.device
         common = dict(h=model.support_radius, lo=model.domain_lo, hi=model.domain_hi, period=model.period,
                       device=dev, dimension=model.dimension, kernel=model.kernel)
-        self.fluid_neighbors = NeighborList(exclude_self=True, **common)
-        self.boundary_neighbors = NeighborList(exclude_self=False, **common)
+        scratch = SharedScratch(dev)  # the two lists are built one after the other
+        self.fluid_neighbors = NeighborList(exclude_self=True, scratch=scratch, **common)
+        self.boundary_neighbors = NeighborList(exclude_self=False, scratch=scratch, **common)
         self._boundary_grid_built = False
         n = model.fluid_count
         self.accel = wp.zeros(n, dtype=wp.vec3, device=dev)
@@ -131,10 +132,9 @@ class SolverBase:
     def update_neighbors(self, state) -> None:
         """Build this step's CSR lists and the SPH context every pass reads."""
         self.search_neighbors(state)
-        self.compact_neighbors(state)
 
     def search_neighbors(self, state) -> None:
-        """The host-sized half of the neighbour build (`NeighborList.search`) and the SPH context."""
+        """The eager neighbour build (`NeighborList.search`: sized on the host) and the SPH context."""
         m = self.model
         self.fluid_neighbors.search(state.position, state.position)
         if not self._boundary_grid_built and not m.moving:
@@ -142,40 +142,28 @@ class SolverBase:
         self.boundary_neighbors.search(state.position, m.boundary_position, rebuild_grid=m.moving or not self._boundary_grid_built)
         self._boundary_grid_built = True
         fields = {"kp": m.kernel, "mass": m.particle_mass, "rest_density": m.rest_density, "dimension": m.dimension,
-                  "boundary_position": m.boundary_position, "boundary_velocity": m.boundary_velocity,
+                  "fluid_position": state.position, "boundary_position": m.boundary_position, "boundary_velocity": m.boundary_velocity,
                   "boundary_motion_velocity": m.boundary_motion_velocity, "boundary_psi": m.boundary_psi,
                   "boundary_noslip": m.boundary_noslip, "boundary_angular_velocity": m.boundary_angular_velocity}
         for prefix, nl in (("fluid", self.fluid_neighbors), ("boundary", self.boundary_neighbors)):
-            fields.update({f"{prefix}_offsets": nl.offsets, f"{prefix}_indices": nl.indices, f"{prefix}_x": nl.pair_x,
-                           f"{prefix}_grad": nl.pair_grad, f"{prefix}_w": nl.pair_w})
+            fields.update({f"{prefix}_offsets": nl.offsets, f"{prefix}_indices": nl.indices, f"{prefix}_grad": nl.pair_grad})
         if self.ctx is None:
             self.ctx = SPHContext()
         for name, value in fields.items():  # persistent: arrays re-set when reallocated (kp every step: Warp copies structs)
             if getattr(self.ctx, name) is not value:
                 setattr(self.ctx, name, value)
 
-    def compact_neighbors(self, state) -> None:
-        """The device half of the neighbour build: CSR entries and pair data (`NeighborList.compact`);
-        skipped in a step that reuses lists built at its start positions (`step(reuse_neighbors=True)`)."""
-        def compact():
-            self.fluid_neighbors.compact(state.position, state.position)
-            self.boundary_neighbors.compact(state.position, self.model.boundary_position)
-
-        if self._capturing:
-            run_if(self.search_needed, compact)
-        elif not self.reuse_lists:
-            compact()
-
     def refresh_pairs(self, state, gate: wp.array | None = None) -> None:
-        """After a small move of the fluid (a particle-shifting pass): this step's pairs' x_ij, gradW_ij,
-        W_ij and the density at the current positions, keeping the pairs: valid for moves small against h
-        (a pair that comes within h is missed until the next neighbour search; its W is ~0). With a gate
-        (int array), only while gate[0] != 0."""
-        launch_particles(refresh_pairs_density_kernel, self.model.fluid_count,
-                         [self.ctx, state.position, self.gate_open if gate is None else gate], [state.density], device=self.model.device)
+        """After a small move of the fluid (a particle-shifting pass): the density at the current positions
+        over this step's pairs (the passes compute x_ij, W_ij and gradW_ij at the current positions
+        themselves), keeping the pairs: valid for moves small against h (a pair that comes within h is
+        missed until the next neighbour search; its W is ~0). With a gate (int array), only while
+        gate[0] != 0."""
+        launch_particles(gated_density_kernel, self.model.fluid_count,
+                         [self.ctx, self.gate_open if gate is None else gate], [state.density], device=self.model.device)
 
     def compute_density(self, state) -> None:
-        launch_particles(density_kernel, self.model.fluid_count, [self.ctx, state.position], [state.density], device=self.model.device)
+        launch_particles(density_kernel, self.model.fluid_count, [self.ctx], [state.density], device=self.model.device)
 
     def non_pressure_accelerations(self, state, dt: float | None = None) -> wp.array:
         """accel <- gravity + every force plug-in's contribution [m/s^2] for this step's dt (`dt_array`)

@@ -3,55 +3,46 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..sph import SPHContext, cubic_w, step_dt, store_pair
+from ..sph import SPHContext, cubic_w, fluid_offset, step_dt, wall_offset
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
 
 @wp.func
 def density_sum(ctx: SPHContext, i: int) -> float:
-    """rho_i = sum_j m_j W_ij (self included) + sum_b rho0 V_b W_ib over this step's pairs [kg/m^3]."""
+    """rho_i = sum_j m_j W_ij (self included) + sum_b rho0 V_b W_ib over this step's pairs, at the current
+    positions [kg/m^3]."""
+    xi = ctx.fluid_position[i]
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
-        rho += ctx.mass * ctx.fluid_w[n]
+        rho += ctx.mass * cubic_w(wp.length(fluid_offset(ctx, xi, ctx.fluid_indices[n])), ctx.kp)
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
-        rho += ctx.boundary_psi[ctx.boundary_indices[n]] * ctx.boundary_w[n]
+        b = ctx.boundary_indices[n]
+        rho += ctx.boundary_psi[b] * cubic_w(wp.length(wall_offset(ctx, xi, b)), ctx.kp)
         n += 1
     return rho
 
 
 @wp.kernel
-def density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
+def density_kernel(first: int, ctx: SPHContext, density: wp.array(dtype=float)):
     """density[i] = `density_sum`."""
     i = first + wp.tid()
     density[i] = density_sum(ctx, i)
 
 
 @wp.kernel
-def refresh_pairs_density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), gate: wp.array(dtype=int),
-                                 density: wp.array(dtype=float)):
-    """After a small move of the fluid, keeping this step's pairs: x_ij, gradW_ij, W_ij of every listed
-    fluid and boundary pair at the current positions, and rho_i (`density_sum`) from them; nothing
-    while gate[0] = 0 (a device-side condition, so a captured step decides without the host)."""
+def gated_density_kernel(first: int, ctx: SPHContext, gate: wp.array(dtype=int), density: wp.array(dtype=float)):
+    """After a small move of the fluid, keeping this step's pairs: rho_i (`density_sum`) at the current
+    positions; nothing while gate[0] = 0 (a device-side condition, so a captured step decides without
+    the host)."""
     if gate[0] == 0:
         return
     i = first + wp.tid()
-    xi = x[i]
-    n = ctx.fluid_offsets[i]
-    n_end = ctx.fluid_offsets[i + 1]
-    while n < n_end:
-        store_pair(xi, x[ctx.fluid_indices[n]], n, ctx.kp, ctx.fluid_x, ctx.fluid_grad, ctx.fluid_w)
-        n += 1
-    n = ctx.boundary_offsets[i]
-    n_end = ctx.boundary_offsets[i + 1]
-    while n < n_end:
-        store_pair(xi, ctx.boundary_position[ctx.boundary_indices[n]], n, ctx.kp, ctx.boundary_x, ctx.boundary_grad, ctx.boundary_w)
-        n += 1
     density[i] = density_sum(ctx, i)
 
 

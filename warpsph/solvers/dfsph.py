@@ -26,7 +26,7 @@ import warp as wp
 
 from ..parallel import SLOT_STRIDE_CONST, ParticleLaunch, launch_particles, loop_while, once, particle_ranges, reduction_array, slot_sum
 from ..params import Param
-from ..sph import SPHContext, cubic_w, density_rate, displacement_density_rate, gradient_correction_kernel, step_dt
+from ..sph import SPHContext, cubic_w, density_rate, fluid_offset, wall_offset, displacement_density_rate, gradient_correction_kernel, step_dt
 from .base import SolverBase
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -76,13 +76,14 @@ def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: 
     number of fluid + boundary neighbours, in one pass over the pairs; with accumulate_excess,
     excess_sum += rho_i - rho0 [kg/m^3] (the small excess, not rho_i, keeps float32 sums accurate)."""
     i = first + wp.tid()
+    xi = ctx.fluid_position[i]
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     sum_grad = wp.vec3(0.0)
     sum_sq = float(0.0)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
-        rho += ctx.mass * ctx.fluid_w[n]
+        rho += ctx.mass * cubic_w(wp.length(fluid_offset(ctx, xi, ctx.fluid_indices[n])), ctx.kp)
         g = ctx.mass * ctx.fluid_grad[n]
         sum_grad += g
         sum_sq += wp.dot(g, g)
@@ -91,7 +92,7 @@ def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: 
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
-        rho += ctx.boundary_psi[b] * ctx.boundary_w[n]
+        rho += ctx.boundary_psi[b] * cubic_w(wp.length(wall_offset(ctx, xi, b)), ctx.kp)
         sum_grad += ctx.boundary_psi[b] * ctx.boundary_grad[n]
         n += 1
     density[i] = rho
@@ -107,7 +108,8 @@ def dfsph_corrected_gradient_factor_kernel(first: int, ctx: SPHContext, correcti
                                            factor: wp.array(dtype=float)):
     """The corrected pair gradients g_ij = (L_i + L_j) / 2 gradW_ij (the same matrix for i -> j and j -> i, so
     a pair's pressure forces stay equal and opposite), g_ib = L_i gradW_ib [1/m^(d+1)], and in the same pass
-    the DFSPH factor of those gradients (as `dfsph_density_factor_kernel`)."""
+    the DFSPH factor of those gradients (as `dfsph_density_factor_kernel`). fluid_grad / boundary_grad may
+    be ctx's own arrays (each entry is read before it is overwritten, by the same thread)."""
     i = first + wp.tid()
     li = correction[i]
     sum_grad = wp.vec3(0.0)
@@ -407,9 +409,15 @@ class SolverDFSPH(SolverBase):
         loop_while(self.more, iteration)
 
     def _corrected_context(self) -> SPHContext:
-        """An SPH context like `ctx` whose pair gradients are the corrected ones (`dfsph_corrected_gradient_factor_kernel`),
-        with pair arrays as large as the neighbour lists' (reallocated only in an eager step)."""
+        """The SPH context whose pair gradients are the corrected ones (`dfsph_corrected_gradient_factor_kernel`).
+        The corrected gradients replace the lists' own in place (16 bytes a pair in all), except in the
+        position mode, whose position solve keeps the plain ones: there they go into arrays of their own,
+        as large as the lists' (reallocated only in an eager step)."""
         ctx = self.ctx
+        if not self.position_correction:
+            self.corrected_fluid_grad = self.corrected_boundary_grad = None
+            self.ctx_corrected = ctx
+            return ctx
         for name in ("fluid", "boundary"):
             grad = getattr(ctx, f"{name}_grad")
             mine = getattr(self, f"corrected_{name}_grad")
@@ -417,7 +425,7 @@ class SolverDFSPH(SolverBase):
                 if self._capturing:
                     raise RuntimeError("corrected pair arrays must be sized before a capture")
                 setattr(self, f"corrected_{name}_grad", wp.zeros(grad.shape[0], dtype=wp.vec3, device=self.model.device))
-        if self.ctx_corrected is None:
+        if self.ctx_corrected is None or self.ctx_corrected is ctx:
             self.ctx_corrected = SPHContext()
         for field in SPHContext.vars:
             value = getattr(ctx, field)
@@ -432,18 +440,16 @@ class SolverDFSPH(SolverBase):
     def advance(self, state) -> None:
         m, opt, t = self.model, self.options, self.timers
         n, dev = m.fluid_count, m.device
-        with t.phase("neighbors"):
-            self.compact_neighbors(state)
         with t.phase("pressure"):
             once(self.excess_sum.zero_)
             launch_particles(dfsph_density_factor_kernel, n, [self.ctx, int(self.mean_reference)],
                              [state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
             corrected = bool(opt["gradient_correction"])
             if corrected:
-                self._corrected_context()
+                out = self._corrected_context()
                 launch_particles(gradient_correction_kernel, n, [self.ctx, state.density], [self.correction], device=dev)
                 launch_particles(dfsph_corrected_gradient_factor_kernel, n, [self.ctx, self.correction],
-                                 [self.corrected_fluid_grad, self.corrected_boundary_grad, self.factor_corrected], device=dev)
+                                 [out.fluid_grad, out.boundary_grad, self.factor_corrected], device=dev)
             if opt["divergence_solve"]:  # at the previous step's dt
                 self._solve(state, state.kappa_divergence, divergence=1, tolerance=opt["max_divergence_error"], warm=0.5, warm_power=1,
                             min_iterations=opt["min_divergence_iterations"], corrected=corrected)

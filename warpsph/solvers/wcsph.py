@@ -76,8 +76,6 @@ class SolverWCSPH(SolverBase):
     def advance(self, state) -> None:
         m, opt, t = self.model, self.options, self.timers
         n, dev = m.fluid_count, m.device
-        with t.phase("neighbors"):
-            self.compact_neighbors(state)
         with t.phase("pressure"):
             self.compute_density(state)
             once(wp.launch, tait_pressure_kernel, dim=n, inputs=[state.density, m.rest_density, self.stiffness, float(opt["exponent"]),
