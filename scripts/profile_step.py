@@ -63,7 +63,7 @@ def main() -> int:
         rows += [(f"{name} {search} build", lambda nl=nl, p=points: nl.build_grid(p)),
                  (f"{name} query ({nl.total} pairs)", lambda nl=nl, p=points: nl._query(st.position, p)),
                  (f"{name} scan", lambda nl=nl: wp.utils.array_scan(nl.counts[:n], nl.offsets[1:], inclusive=True)),
-                 (f"{name} compact", lambda nl=nl, p=points: nl.compact(st.position, p))]
+                 (f"{name} compact (index and gradW_ij)", lambda nl=nl, p=points: nl._compact(st.position, p, nl._always, nl._always))]
     nl = s.fluid_neighbors
     extent = [hi - lo for lo, hi in zip(m.domain_lo, m.domain_hi)]
     grids = []  # kept alive: a launch holds only the grid's id
@@ -82,6 +82,17 @@ def main() -> int:
     rows.append(("density", lambda: s.compute_density(st)))
     rows.append(("non-pressure forces", lambda: s.non_pressure_accelerations(st)))
     if s.name == "dfsph":
+        from warpsph.solvers.dfsph import dfsph_corrected_gradient_factor_kernel, dfsph_density_factor_kernel
+        from warpsph.sph import gradient_correction_kernel
+        rows.append(("DFSPH density and factor", lambda: launch_particles(dfsph_density_factor_kernel, n, [s.ctx, 0],
+                                                                          [st.density, s.factor, s.neighbor_count, s.excess_sum], device=m.device)))
+        if s.options["gradient_correction"]:
+            out = s._corrected_context()
+            rows.append(("gradient correction L_i", lambda: launch_particles(gradient_correction_kernel, n, [s.ctx, st.density], [s.correction],
+                                                                            device=m.device)))
+            rows.append(("corrected gradients and factor", lambda: launch_particles(dfsph_corrected_gradient_factor_kernel, n, [s.ctx, s.correction],
+                                                                                    [s.corrected_fluid_grad if s.position_correction else s.ctx.fluid_grad,
+                                                                                     out.boundary_grad, s.factor_corrected], device=m.device)))
         residual, correct = s._launches(st, st.kappa, divergence=0, warm=False, slot=0, corrected=bool(s.options["gradient_correction"]))
         rows += [("DFSPH residual pass", residual.launch), ("DFSPH correction pass", correct.launch)]
     print(f"{a.scene}: r = {a.radius} m, {n} fluid and {m.boundary_count} boundary particles, {sim.device}, after {a.steps} steps")

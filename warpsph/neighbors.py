@@ -1,8 +1,8 @@
 """Neighbour search: a cell list (or `warp.HashGrid`) -> CSR neighbour lists, cell reordering, periodic images.
 
 Each step builds one CSR list fluid->fluid and one fluid->boundary; every SPH pass of the step reads
-them instead of querying the grid again. A list stores, per pair, the neighbour's index and gradW_ij
-(the pressure solve's gradient, 16 bytes a pair); the passes compute x_ij and W_ij from the positions.
+them instead of querying the grid again. A list stores, per pair, the neighbour's index, gradW_ij (the
+pressure solve's gradient) and W_ij, 20 bytes a pair; the passes compute x_ij from the positions.
 The lists of one step are built one after the other and share one query scratch (`SharedScratch`).
 
 In a box without periodic axes the points are binned into a `CellList`: cells of width h on the same
@@ -22,7 +22,7 @@ import warp as wp
 
 from . import warp_runtime
 from .parallel import launch_particles, once, reduction_array, run_if
-from .sph import KernelParams, pair_gradient
+from .sph import KernelParams, cubic_grad, cubic_w, displacement
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -136,8 +136,9 @@ def neighbor_capacity_kernel(largest: wp.array(dtype=int), offsets: wp.array(dty
 @wp.kernel
 def compact_neighbors(first: int, query: wp.array(dtype=wp.vec3), points: wp.array(dtype=wp.vec3), scratch: wp.array(dtype=int),
                       counts: wp.array(dtype=int), offsets: wp.array(dtype=int), stride: int, kp: KernelParams,
-                      ok: wp.array(dtype=int), needed: wp.array(dtype=int), indices: wp.array(dtype=int), pair_grad: wp.array(dtype=wp.vec3)):
-    """Scratch -> CSR, with gradW_ij per pair; nothing while ok[0] = 0 (the list overflowed its arrays) or
+                      ok: wp.array(dtype=int), needed: wp.array(dtype=int), indices: wp.array(dtype=int), pair_grad: wp.array(dtype=wp.vec3),
+                      pair_w: wp.array(dtype=float)):
+    """Scratch -> CSR, with gradW_ij and W_ij per pair; nothing while ok[0] = 0 (the list overflowed its arrays) or
     needed[0] = 0 (the step reuses the lists): device-side conditions, so a captured search decides alone."""
     if ok[0] == 0 or needed[0] == 0:
         return
@@ -149,7 +150,9 @@ def compact_neighbors(first: int, query: wp.array(dtype=wp.vec3), points: wp.arr
     while c < c_end:
         j = scratch[i * stride + c]
         indices[start + c] = j
-        pair_grad[start + c] = pair_gradient(xi, points[j], kp)
+        d = displacement(xi, points[j], kp.period)
+        pair_grad[start + c] = cubic_grad(d, kp)
+        pair_w[start + c] = cubic_w(wp.length(d), kp)
         c += 1
 
 
@@ -310,9 +313,10 @@ class NeighborList:
     """CSR neighbour list of query points among a point set, rebuilt by `build`.
 
     offsets: shape (query_count + 1,), int32; the neighbours of query i are entries offsets[i]:offsets[i+1] of
-    indices (int32 into the point set; self excluded when `exclude_self`) and pair_grad (grad_i W_ij
+    indices (int32 into the point set; self excluded when `exclude_self`), pair_grad (grad_i W_ij
     [1/m^(d+1)], vec3, at the build's positions; a solver may overwrite it in place with its corrected
-    gradient for the rest of a step). scratch: a `SharedScratch` shared with the lists built before and
+    gradient for the rest of a step) and pair_w (W_ij [1/m^d] at the positions of the build or of the
+    last `SolverBase.refresh_pairs`). scratch: a `SharedScratch` shared with the lists built before and
     after this one (a list of its own when None).
     """
 
@@ -357,6 +361,7 @@ class NeighborList:
         dev = self.device
         self.indices = wp.zeros(capacity, dtype=int, device=dev)
         self.pair_grad = wp.zeros(capacity, dtype=wp.vec3, device=dev)
+        self.pair_w = wp.zeros(capacity, dtype=float, device=dev)
 
     def mark_reachable_cells(self, points: wp.array) -> None:
         """For a static point set (walls): mark the cells (size h over the domain) within one cell of a
@@ -469,14 +474,14 @@ class NeighborList:
                          [self.scratch, self.counts, self.largest], device=self.device, per_range=("largest",))
 
     def _compact(self, query: wp.array, points: wp.array, ok: wp.array, needed: wp.array) -> None:
-        """Scratch -> CSR with the pair gradients, unless ok[0] = 0 or needed[0] = 0 (device only; capturable)."""
+        """Scratch -> CSR with the pair gradients and weights, unless ok[0] = 0 or needed[0] = 0 (device only; capturable)."""
         launch_particles(compact_neighbors, query.shape[0], [query, points, self.scratch, self.counts, self.offsets, self.stride, self.kernel,
-                                                             ok, needed], [self.indices, self.pair_grad], device=self.device)
+                                                             ok, needed], [self.indices, self.pair_grad, self.pair_w], device=self.device)
 
     def arrays(self) -> tuple:
         """Every array and launch constant a captured `compact` and the passes reading the list depend on."""
         search = self.cells.arrays() if self.cells is not None else (self.grid.id,)
-        return (self.offsets, self.counts, self.scratch, self.indices, self.pair_grad, self.stride, self._empty, self.near, *search)
+        return (self.offsets, self.counts, self.scratch, self.indices, self.pair_grad, self.pair_w, self.stride, self._empty, self.near, *search)
 
 
 @wp.kernel

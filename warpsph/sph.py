@@ -91,23 +91,17 @@ def displacement(xi: wp.vec3, xj: wp.vec3, period: wp.vec3) -> wp.vec3:
     return wp.vec3(wrap_component(d[0], period[0]), wrap_component(d[1], period[1]), wrap_component(d[2], period[2]))
 
 
-@wp.func
-def pair_gradient(xi: wp.vec3, xj: wp.vec3, kp: KernelParams) -> wp.vec3:
-    """gradW_ij [1/m^(d+1)] of the pair (x_i, x_j), x_ij taken with the minimum-image convention."""
-    return cubic_grad(displacement(xi, xj, kp.period), kp)
-
-
 @wp.struct
 class SPHContext:
     """What every SPH pass reads: kernel constants, fluid constants, this step's CSR lists, walls.
 
     fluid_offsets/fluid_indices: CSR fluid->fluid neighbours (self excluded); fluid_position: the fluid
     positions [m] the lists index (the state's, moved in place during the step). A pass computes x_ij
-    (`fluid_offset`, `wall_offset`), W_ij and gradW_ij itself at the current positions: only the
-    pressure solve's gradient is stored, fluid_grad / boundary_grad (gradW_ij at the list's build, which
-    the DFSPH solver may replace in place by its corrected gradient for the rest of the step; read
-    them only in the pressure solve's passes);
-    boundary_offsets/boundary_indices/boundary_grad: the same fluid->boundary;
+    (`fluid_offset`, `wall_offset`) at the current positions and gradW_ij from it; per pair the lists
+    store W_ij (fluid_w, at the positions of the build or of the last `SolverBase.refresh_pairs`) and the
+    pressure solve's gradient, fluid_grad (gradW_ij at the build, which the DFSPH solver may replace in
+    place by its corrected gradient for the rest of the step: read it only in the pressure solve's passes);
+    boundary_offsets/boundary_indices/boundary_grad/boundary_w: the same fluid->boundary;
     boundary_position [m], boundary_velocity [m/s], boundary_psi = rho0 V_b [kg],
     boundary_noslip (1 no-slip, 0 free-slip); boundary_motion_velocity: dx_b/dt of the boundary particles
     themselves [m/s] (zero on walls, sliding lids included; the rigid velocity on moving obstacles);
@@ -124,9 +118,11 @@ class SPHContext:
     fluid_indices: wp.array(dtype=int)
     fluid_position: wp.array(dtype=wp.vec3)
     fluid_grad: wp.array(dtype=wp.vec3)
+    fluid_w: wp.array(dtype=float)
     boundary_offsets: wp.array(dtype=int)
     boundary_indices: wp.array(dtype=int)
     boundary_grad: wp.array(dtype=wp.vec3)
+    boundary_w: wp.array(dtype=float)
     boundary_position: wp.array(dtype=wp.vec3)
     boundary_velocity: wp.array(dtype=wp.vec3)
     boundary_psi: wp.array(dtype=float)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..parallel import once
-from ..sph import SPHContext, cubic_w, wall_offset
+from ..sph import SPHContext
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -19,12 +19,11 @@ def scatter_fluid_velocity_kernel(ctx: SPHContext, v: wp.array(dtype=wp.vec3), w
     """weighted_b += v_i W_ib, weight_b += W_ib over every fluid-boundary pair (from the fluid side)."""
     i = wp.tid()
     vi = v[i]
-    xi = ctx.fluid_position[i]
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
-        w = cubic_w(wp.length(wall_offset(ctx, xi, b)), ctx.kp)
+        w = ctx.boundary_w[n]
         wp.atomic_add(weighted, b, w * vi)
         wp.atomic_add(weight, b, w)
         n += 1

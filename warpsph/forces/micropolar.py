@@ -10,7 +10,7 @@ import warp as wp
 
 from ..params import Param
 from ..parallel import launch_particles, once
-from ..sph import SPHContext, as_dt_array, cubic_grad, cubic_w, curl_velocity, fluid_offset, step_dt, wall_offset
+from ..sph import SPHContext, as_dt_array, cubic_grad, curl_velocity, fluid_offset, step_dt, wall_offset
 from .base import ForcePlugin, StateField
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -42,7 +42,7 @@ def spin_terms(ctx: SPHContext, i: int, omega: wp.array(dtype=wp.vec3), density:
         wj = omega[j]
         xij = fluid_offset(ctx, xi, j)
         c += vol * wp.cross(cubic_grad(xij, ctx.kp), wi + wj)
-        s += (vol * cubic_w(wp.length(xij), ctx.kp)) * (wj - wi)
+        s += (vol * ctx.fluid_w[n]) * (wj - wi)
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..parallel import launch_particles
-from ..sph import SPHContext, corrected_velocity_gradient, cubic_grad, cubic_w, fluid_offset, wall_offset
+from ..sph import SPHContext, corrected_velocity_gradient, cubic_grad, fluid_offset, wall_offset
 from .viscosity_standard import pair_volume
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -52,7 +52,7 @@ def consistent_viscosity_xsph_kernel(first: int, ctx: SPHContext, v: wp.array(dt
         w = laplacian_weight(xij, cubic_grad(xij, ctx.kp), vol, eps)
         lap += w * (v[j] - vi + gi * xij)
         moment += w * wp.dot(xij, xij)
-        a += (xsph_rate * pair_volume(ctx.mass, density[i], density[j]) * cubic_w(wp.length(xij), ctx.kp)) * (v[j] - vi)
+        a += (xsph_rate * pair_volume(ctx.mass, density[i], density[j]) * ctx.fluid_w[n]) * (v[j] - vi)
         n += 1
     if nu > 0.0:
         n = ctx.boundary_offsets[i]

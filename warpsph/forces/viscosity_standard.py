@@ -6,7 +6,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..parallel import launch_particles
-from ..sph import SPHContext, cubic_grad, cubic_w, fluid_offset, wall_offset
+from ..sph import SPHContext, cubic_grad, fluid_offset, wall_offset
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -43,7 +43,7 @@ def viscosity_xsph_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         vol = pair_volume(ctx.mass, rho_i, density[j])
         r2 = wp.dot(xij, xij)
         a += (visc * vol * wp.dot(vij, xij) / (r2 + eps)) * cubic_grad(xij, ctx.kp)
-        a -= (xsph_rate * vol * cubic_w(wp.length(xij), ctx.kp)) * vij
+        a -= (xsph_rate * vol * ctx.fluid_w[n]) * vij
         n += 1
     if visc > 0.0:
         n = ctx.boundary_offsets[i]

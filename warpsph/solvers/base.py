@@ -146,7 +146,7 @@ class SolverBase:
                   "boundary_motion_velocity": m.boundary_motion_velocity, "boundary_psi": m.boundary_psi,
                   "boundary_noslip": m.boundary_noslip, "boundary_angular_velocity": m.boundary_angular_velocity}
         for prefix, nl in (("fluid", self.fluid_neighbors), ("boundary", self.boundary_neighbors)):
-            fields.update({f"{prefix}_offsets": nl.offsets, f"{prefix}_indices": nl.indices, f"{prefix}_grad": nl.pair_grad})
+            fields.update({f"{prefix}_offsets": nl.offsets, f"{prefix}_indices": nl.indices, f"{prefix}_grad": nl.pair_grad, f"{prefix}_w": nl.pair_w})
         if self.ctx is None:
             self.ctx = SPHContext()
         for name, value in fields.items():  # persistent: arrays re-set when reallocated (kp every step: Warp copies structs)
@@ -154,9 +154,9 @@ class SolverBase:
                 setattr(self.ctx, name, value)
 
     def refresh_pairs(self, state, gate: wp.array | None = None) -> None:
-        """After a small move of the fluid (a particle-shifting pass): the density at the current positions
-        over this step's pairs (the passes compute x_ij, W_ij and gradW_ij at the current positions
-        themselves), keeping the pairs: valid for moves small against h (a pair that comes within h is
+        """After a small move of the fluid (a particle-shifting pass): W_ij of this step's pairs and the
+        density at the current positions (the passes compute x_ij and gradW_ij there themselves), keeping
+        the pairs: valid for moves small against h (a pair that comes within h is
         missed until the next neighbour search; its W is ~0). With a gate (int array), only while
         gate[0] != 0."""
         launch_particles(gated_density_kernel, self.model.fluid_count,

@@ -10,20 +10,17 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: ha
 
 @wp.func
 def density_sum(ctx: SPHContext, i: int) -> float:
-    """rho_i = sum_j m_j W_ij (self included) + sum_b rho0 V_b W_ib over this step's pairs, at the current
-    positions [kg/m^3]."""
-    xi = ctx.fluid_position[i]
+    """rho_i = sum_j m_j W_ij (self included) + sum_b rho0 V_b W_ib over this step's pairs [kg/m^3]."""
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
-        rho += ctx.mass * cubic_w(wp.length(fluid_offset(ctx, xi, ctx.fluid_indices[n])), ctx.kp)
+        rho += ctx.mass * ctx.fluid_w[n]
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
-        b = ctx.boundary_indices[n]
-        rho += ctx.boundary_psi[b] * cubic_w(wp.length(wall_offset(ctx, xi, b)), ctx.kp)
+        rho += ctx.boundary_psi[ctx.boundary_indices[n]] * ctx.boundary_w[n]
         n += 1
     return rho
 
@@ -37,12 +34,23 @@ def density_kernel(first: int, ctx: SPHContext, density: wp.array(dtype=float)):
 
 @wp.kernel
 def gated_density_kernel(first: int, ctx: SPHContext, gate: wp.array(dtype=int), density: wp.array(dtype=float)):
-    """After a small move of the fluid, keeping this step's pairs: rho_i (`density_sum`) at the current
-    positions; nothing while gate[0] = 0 (a device-side condition, so a captured step decides without
-    the host)."""
+    """After a small move of the fluid, keeping this step's pairs: W_ij of every listed fluid and boundary
+    pair at the current positions, and rho_i (`density_sum`) from them; nothing while gate[0] = 0 (a
+    device-side condition, so a captured step decides without the host)."""
     if gate[0] == 0:
         return
     i = first + wp.tid()
+    xi = ctx.fluid_position[i]
+    n = ctx.fluid_offsets[i]
+    n_end = ctx.fluid_offsets[i + 1]
+    while n < n_end:
+        ctx.fluid_w[n] = cubic_w(wp.length(fluid_offset(ctx, xi, ctx.fluid_indices[n])), ctx.kp)
+        n += 1
+    n = ctx.boundary_offsets[i]
+    n_end = ctx.boundary_offsets[i + 1]
+    while n < n_end:
+        ctx.boundary_w[n] = cubic_w(wp.length(wall_offset(ctx, xi, ctx.boundary_indices[n])), ctx.kp)
+        n += 1
     density[i] = density_sum(ctx, i)
 
 

@@ -26,7 +26,7 @@ import warp as wp
 
 from ..parallel import SLOT_STRIDE_CONST, ParticleLaunch, launch_particles, loop_while, once, particle_ranges, reduction_array, slot_sum
 from ..params import Param
-from ..sph import SPHContext, cubic_w, density_rate, fluid_offset, wall_offset, displacement_density_rate, gradient_correction_kernel, step_dt
+from ..sph import SPHContext, cubic_w, density_rate, displacement_density_rate, gradient_correction_kernel, step_dt
 from .base import SolverBase
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -76,14 +76,13 @@ def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: 
     number of fluid + boundary neighbours, in one pass over the pairs; with accumulate_excess,
     excess_sum += rho_i - rho0 [kg/m^3] (the small excess, not rho_i, keeps float32 sums accurate)."""
     i = first + wp.tid()
-    xi = ctx.fluid_position[i]
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     sum_grad = wp.vec3(0.0)
     sum_sq = float(0.0)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
-        rho += ctx.mass * cubic_w(wp.length(fluid_offset(ctx, xi, ctx.fluid_indices[n])), ctx.kp)
+        rho += ctx.mass * ctx.fluid_w[n]
         g = ctx.mass * ctx.fluid_grad[n]
         sum_grad += g
         sum_sq += wp.dot(g, g)
@@ -92,7 +91,7 @@ def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: 
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
-        rho += ctx.boundary_psi[b] * cubic_w(wp.length(wall_offset(ctx, xi, b)), ctx.kp)
+        rho += ctx.boundary_psi[b] * ctx.boundary_w[n]
         sum_grad += ctx.boundary_psi[b] * ctx.boundary_grad[n]
         n += 1
     density[i] = rho
