@@ -62,6 +62,29 @@ def test_settled_tank_stays_at_rest(tank_at_rest, dt):
     assert peak <= tolerance, f"max |v| {peak:.2e} m/s > {tolerance:.2e} m/s"
 
 
+def test_tank_with_plain_density_solve_comes_to_rest(device):
+    """With the density solve on the plain pair gradients (solver.density_gradient_correction = false) and
+    cold-started (solver.density_warm_start = 0) its stiffness is the Lagrange multiplier of the constraint
+    rho_i(x) = sum_j m W_ij = rho0 with the constraint's own gradient, so the pressure force does no work
+    besides the constraint's and the viscosity brings the tank to rest: scenes/hydrostatic_2d.toml at
+    r = 0.025 m, 12 s at the CFL step (dt = 5 ms), then 40 more CFL steps stay below
+    rest_tolerance(sim, dt, r) = min(1e-3 m/s, eta 2r / dt) (measured: 5e-5 m/s; with the default
+    corrected, warm-started density solve 0.06 m/s). Shorter fixed steps still miss it (xfail above)."""
+    r = 0.025
+    scene = load_scene(warpsph.cli.shipped_scenes()["hydrostatic_2d"],
+                       overrides=[f"simulation.particle_radius={r}", "simulation.end_time=20",
+                                  "solver.density_gradient_correction=false", "solver.density_warm_start=0"])
+    sim = Simulation(scene, device=device)
+    while sim.time < 12.0:
+        sim.step()
+    peak = 0.0
+    for _ in range(40):
+        sim.step()
+        peak = max(peak, max_speed(sim))
+    tolerance = rest_tolerance(sim, sim.solver.dt, r)
+    assert peak <= tolerance, f"max |v| {peak:.2e} m/s > {tolerance:.2e} m/s at dt {sim.solver.dt:.2e} s"
+
+
 @pytest.fixture
 def tank_at_rest(device):
     """(a settled Simulation of scenes/hydrostatic_2d.toml at r = 0.025 m, r)."""

@@ -19,6 +19,12 @@ The base solver (docs/methods.md, "Base solver") changes two things against the 
   (+5 % in 0.5 s in an inviscid periodic vortex) and grows like 1/dt. With walls and gravity the velocity
   solve alone (Jacobi, collocated) leaves modes it cannot see (alternate rows moving against each other),
   which only the density feedback of classic DFSPH holds, so "auto" uses it in fully periodic boxes only.
+
+A resting tank (issue 14, docs/validation.md "Resting tank"): the velocity-mode density solve constrains the
+density sum rho_i = sum_j m W_ij, whose exact gradient is the plain sum_j m gradW_ij; with the corrected
+g_ij its pressure force is not that gradient, the constraint force does work, and a settled tank keeps
+moving at ~0.05 m/s. density_gradient_correction = false (plain gradW_ij in that solve only) with
+density_warm_start = 0 lets it come to rest; both are options, the defaults are unchanged.
 """
 from __future__ import annotations
 
@@ -42,7 +48,7 @@ PARAMETERS = (
     Param("max_iterations", "int", 100, 1, 10000, "", "maximum Jacobi iterations per solve"),
     Param("divergence_solve", "bool", True, doc="run the divergence-free solve before the non-pressure forces"),
     Param("tension", "bool", False, doc="confined flows without a free surface (cavities, periodic boxes): signed residuals, so negative pressure is allowed (in a fully periodic box without walls about the mean density); false: only compression above rho0 is corrected"),
-    Param("relaxation", "float", 1.0, 0.05, 1.0, "1", f"Jacobi relaxation of the stiffness update; when not given, {TENSION_RELAXATION} with tension or clamp = \"stiffness\" "
+    Param("relaxation", "float", 1.0, 0.05, 1.0, "1", f"Jacobi relaxation of the stiffness update; when not given, {TENSION_RELAXATION} with tension "
           "(measured: 1.0 with tension blows up the lid-driven cavity within 5 steps)", low_open=False),
     Param("density_correction", "str", "auto", choices=("auto", "velocity", "position"),
           doc="how the density solve removes the particle arrangement's density error: \"velocity\" (DFSPH: its correction "
@@ -56,16 +62,13 @@ PARAMETERS = (
           doc="the solves use kernel-gradient-corrected pair gradients (L_i + L_j) / 2 gradW_ij (exact divergence of linear "
               "fields on strained particle sets, pair forces still equal and opposite); false: plain gradW_ij"),
     Param("warm_start", "bool", True, doc="start each solve from half the previous step's stiffness, on compressed particles (measured: half is calm, all of it agitates a resting tank)"),
-    Param("clamp", "str", "residual", choices=("residual", "stiffness"),
-          doc="without tension, how the solves keep the pressure from pulling: \"residual\" (DFSPH: residuals clamped at 0, so an "
-              "iteration only adds stiffness and a warm start's excess stays), \"stiffness\" (signed residuals, the step's stiffness "
-              "kappa_i clamped at >= 0: a projected Jacobi, which can take back a warm start's excess)"),
     Param("density_gradient_correction", "bool", True,
           doc="with gradient_correction, the density solve (density_correction = \"velocity\") uses the corrected pair gradients too; "
               "false: plain gradW_ij there, the gradient of the density sum it constrains (measured: a settled tank then comes to rest)"),
     Param("density_warm_start", "float", 0.5, 0.0, 1.0, "1",
           "with warm_start, the fraction of the previous step's stiffness the density solve (density_correction = \"velocity\") "
-          "starts from on compressed particles; 0: a cold start (measured: 0.5 keeps a settled tank moving at 0.01..0.02 m/s)"),
+          "starts from on compressed particles; 0: a cold start (measured with density_gradient_correction = false: 0.5 keeps a settled "
+          "tank moving at 0.02 m/s, 0 lets it come to rest)"),
 )
 
 
@@ -145,7 +148,7 @@ def dfsph_corrected_gradient_factor_kernel(first: int, ctx: SPHContext, correcti
 def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt_array: wp.array(dtype=wp.float64), divergence: int,
                           min_neighbors: int, warm: int, slot: int, warm_scales: wp.array(dtype=wp.float64), tension: int, relaxation: float,
-                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float, projected: int,
+                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float,
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
     """Residual of one solve (compression only) and the stiffness increment that removes it.
@@ -200,8 +203,7 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
             err = density[i] + dt * rate - reference
         else:  # the arrangement's error is removed over relaxation_time, not within one short step
             err = (dt / relaxation_time) * (density[i] - reference) + dt * rate
-    clamp = tension == 0 and density[i] < signed_above
-    if clamp and projected == 0:
+    if tension == 0 and density[i] < signed_above:
         err = wp.max(err, 0.0)
     k = relaxation * err * factor[i] / (dt * dt)
     if warm_scale > 0.0:
@@ -210,9 +212,6 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
             k = warm_scale * kappa[i]
         kappa[i] = 0.0
     else:
-        if clamp and projected != 0 and k < -kappa[i]:  # the step's stiffness stays >= 0; the rest of the residual is an expansion (free surface)
-            k = -kappa[i]
-            err = 0.0
         wp.atomic_add(error_sum, 0, wp.abs(err) / ctx.rest_density)
     kappa_step[i] = k
 
@@ -307,8 +306,8 @@ class SolverDFSPH(SolverBase):
         """min_iterations <= max_iterations; relaxation defaults to TENSION_RELAXATION with tension."""
         if {"min_iterations", "max_iterations"} <= given and options["min_iterations"] > options["max_iterations"]:
             fail("min_iterations", f"must be <= max_iterations ({options['max_iterations']}), got {options['min_iterations']}")
-        if (options.get("tension") or options.get("clamp") == "stiffness") and "relaxation" not in given:
-            options["relaxation"] = TENSION_RELAXATION  # the documented default with signed residuals (tension, clamp = "stiffness")
+        if options.get("tension") and "relaxation" not in given:
+            options["relaxation"] = TENSION_RELAXATION  # the documented default with tension
         return options
 
     def __init__(self, model, state, **kwargs):
@@ -373,7 +372,7 @@ class SolverDFSPH(SolverBase):
                                   [ctx, state.position, velocity, state.density, factor, self.neighbor_count,
                                    self.dt_array, int(divergence), self.min_neighbors, int(warm), int(slot), self.warm_scales,
                                    int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
-                                   m.fluid_count, self.excess_sum, signed_above, float(opt["density_relaxation_time"]), int(opt["clamp"] == "stiffness")],
+                                   m.fluid_count, self.excess_sum, signed_above, float(opt["density_relaxation_time"])],
                                   [self.kappa_step, kappa, self.error_sum], device=m.device, per_range=("error_sum",))
         correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [ctx, state.position, self.kappa_step, self.dt_array],
                                  [velocity, kappa], device=m.device)
