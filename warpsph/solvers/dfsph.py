@@ -58,6 +58,12 @@ PARAMETERS = (
     Param("density_relaxation_time", "float", 0.001, 0.0, 1.0, "s",
           "steps shorter than this remove the density error of the particle arrangement over this time, not within the step "
           "(the velocity that removes it is bounded by error * h / time instead of growing like 1 / dt); 0: always within the step"),
+    Param("density_relaxation", "str", "rate", choices=("rate", "spring"),
+          doc="how a step shorter than density_relaxation_time T weighs the arrangement's density error in the density solve: "
+              "\"rate\": (dt / T) (rho - rho0), removed at the rate error / T; \"spring\": (dt / T)^2 (rho - rho0), a restoring "
+              "pressure (rho - rho0) / T^2 that does not depend on dt, and the solve's error measured as (T / dt)^2 |residual|, so "
+              "its stiffness and iterations are those of any other dt (measured: a settled tank then rests at every dt from 1e-5 s "
+              "to the CFL step with T above the CFL step)"),
     Param("gradient_correction", "bool", True,
           doc="the solves use kernel-gradient-corrected pair gradients (L_i + L_j) / 2 gradW_ij (exact divergence of linear "
               "fields on strained particle sets, pair forces still equal and opposite); false: plain gradW_ij"),
@@ -148,14 +154,16 @@ def dfsph_corrected_gradient_factor_kernel(first: int, ctx: SPHContext, correcti
 def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt_array: wp.array(dtype=wp.float64), divergence: int,
                           min_neighbors: int, warm: int, slot: int, warm_scales: wp.array(dtype=wp.float64), tension: int, relaxation: float,
-                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float,
+                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float, relaxation_power: int,
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
     """Residual of one solve (compression only) and the stiffness increment that removes it.
 
     divergence = 1: residual dt D rho/Dt (0 for particles with fewer than min_neighbors neighbours);
-    divergence = 0: residual rho_i + dt D rho/Dt - rho0 (for dt < relaxation_time: (dt / relaxation_time)
-    (rho_i - rho0) + dt D rho/Dt, a Baumgarte-style constraint stabilisation);
+    divergence = 0: residual rho_i + dt D rho/Dt - rho0 (for dt < relaxation_time T: (dt / T)^p (rho_i - rho0)
+    + dt D rho/Dt, a Baumgarte-style constraint stabilisation, p = relaxation_power: 1 removes the error at the
+    rate error / T; 2 makes it a restoring stiffness (rho_i - rho0) factor_i / T^2 independent of dt, and then
+    the error the stopping test sums is (T / dt)^2 |residual|, so the solve is the same at every dt < T);
     divergence = 2 (the position solve): residual rho_i + dt D_w rho - rho0 with v = w, the displacement
     rate, and the boundary particles at rest (`sph.displacement_density_rate`).
     Without tension only compression counts (residual clamped at 0: free surfaces), except for particles
@@ -188,6 +196,7 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         rate = density_rate(ctx, i, x, v)
     k = float(0.0)
     err = float(0.0)
+    error_scale = float(1.0)  # the stopping test's weight of |err| (relaxation_power 2)
     if divergence == 1:
         if neighbor_count[i] >= min_neighbors:
             err = rate
@@ -202,7 +211,11 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         if dt >= relaxation_time:
             err = density[i] + dt * rate - reference
         else:  # the arrangement's error is removed over relaxation_time, not within one short step
-            err = (dt / relaxation_time) * (density[i] - reference) + dt * rate
+            ratio = dt / relaxation_time
+            if relaxation_power == 2:
+                ratio = ratio * ratio
+                error_scale = 1.0 / ratio
+            err = ratio * (density[i] - reference) + dt * rate
     if tension == 0 and density[i] < signed_above:
         err = wp.max(err, 0.0)
     k = relaxation * err * factor[i] / (dt * dt)
@@ -212,7 +225,7 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
             k = warm_scale * kappa[i]
         kappa[i] = 0.0
     else:
-        wp.atomic_add(error_sum, 0, wp.abs(err) / ctx.rest_density)
+        wp.atomic_add(error_sum, 0, error_scale * wp.abs(err) / ctx.rest_density)
     kappa_step[i] = k
 
 
@@ -372,7 +385,8 @@ class SolverDFSPH(SolverBase):
                                   [ctx, state.position, velocity, state.density, factor, self.neighbor_count,
                                    self.dt_array, int(divergence), self.min_neighbors, int(warm), int(slot), self.warm_scales,
                                    int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
-                                   m.fluid_count, self.excess_sum, signed_above, float(opt["density_relaxation_time"])],
+                                   m.fluid_count, self.excess_sum, signed_above, float(opt["density_relaxation_time"]),
+                                   2 if opt["density_relaxation"] == "spring" else 1],
                                   [self.kappa_step, kappa, self.error_sum], device=m.device, per_range=("error_sum",))
         correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [ctx, state.position, self.kappa_step, self.dt_array],
                                  [velocity, kappa], device=m.device)
