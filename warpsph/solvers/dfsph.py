@@ -212,7 +212,7 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
             err = density[i] + dt * rate - reference
         else:  # the arrangement's error is removed over relaxation_time, not within one short step
             ratio = dt / relaxation_time
-            if relaxation_power == 2:
+            if relaxation_power == 2 and divergence == 0:  # (the position solve's displacement keeps the rate)
                 ratio = ratio * ratio
                 error_scale = 1.0 / ratio
             err = ratio * (density[i] - reference) + dt * rate
