@@ -68,6 +68,10 @@ PARAMETERS = (
           doc="the solves use kernel-gradient-corrected pair gradients (L_i + L_j) / 2 gradW_ij (exact divergence of linear "
               "fields on strained particle sets, pair forces still equal and opposite); false: plain gradW_ij"),
     Param("warm_start", "bool", True, doc="start each solve from half the previous step's stiffness, on compressed particles (measured: half is calm, all of it agitates a resting tank)"),
+    Param("clamp", "str", "residual", choices=("residual", "stiffness"),
+          doc="without tension, how the solves keep the pressure from pulling: \"residual\" (DFSPH: residuals clamped at 0, so an "
+              "iteration only adds stiffness and a warm start's excess stays), \"stiffness\" (signed residuals, the step's stiffness "
+              "kappa_i clamped at >= 0: a projected Jacobi that can take back a warm start's excess; relaxation 0.5 unless given)"),
     Param("density_gradient_correction", "bool", True,
           doc="with gradient_correction, the density solve (density_correction = \"velocity\") uses the corrected pair gradients too; "
               "false: plain gradW_ij there, the gradient of the density sum it constrains (measured: a settled tank then comes to rest)"),
@@ -154,7 +158,7 @@ def dfsph_corrected_gradient_factor_kernel(first: int, ctx: SPHContext, correcti
 def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt_array: wp.array(dtype=wp.float64), divergence: int,
                           min_neighbors: int, warm: int, slot: int, warm_scales: wp.array(dtype=wp.float64), tension: int, relaxation: float,
-                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float, relaxation_power: int,
+                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float, relaxation_power: int, projected: int,
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
     """Residual of one solve (compression only) and the stiffness increment that removes it.
@@ -216,15 +220,19 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
                 ratio = ratio * ratio
                 error_scale = 1.0 / ratio
             err = ratio * (density[i] - reference) + dt * rate
-    if tension == 0 and density[i] < signed_above:
+    clamp = tension == 0 and density[i] < signed_above
+    if clamp and projected == 0:
         err = wp.max(err, 0.0)
     k = relaxation * err * factor[i] / (dt * dt)
     if warm_scale > 0.0:
         k = float(0.0)
-        if err > 0.0 or tension != 0:
+        if err > 0.0 or tension != 0 or projected != 0:
             k = warm_scale * kappa[i]
         kappa[i] = 0.0
     else:
+        if clamp and projected != 0 and k < -kappa[i]:  # the step's stiffness stays >= 0; the rest of the residual is an expansion
+            k = -kappa[i]
+            err = 0.0
         wp.atomic_add(error_sum, 0, error_scale * wp.abs(err) / ctx.rest_density)
     kappa_step[i] = k
 
@@ -319,7 +327,7 @@ class SolverDFSPH(SolverBase):
         """min_iterations <= max_iterations; relaxation defaults to TENSION_RELAXATION with tension."""
         if {"min_iterations", "max_iterations"} <= given and options["min_iterations"] > options["max_iterations"]:
             fail("min_iterations", f"must be <= max_iterations ({options['max_iterations']}), got {options['min_iterations']}")
-        if options.get("tension") and "relaxation" not in given:
+        if (options.get("tension") or options.get("clamp") == "stiffness") and "relaxation" not in given:
             options["relaxation"] = TENSION_RELAXATION  # the documented default with tension
         return options
 
@@ -386,7 +394,7 @@ class SolverDFSPH(SolverBase):
                                    self.dt_array, int(divergence), self.min_neighbors, int(warm), int(slot), self.warm_scales,
                                    int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
                                    m.fluid_count, self.excess_sum, signed_above, float(opt["density_relaxation_time"]),
-                                   2 if opt["density_relaxation"] == "spring" else 1],
+                                   2 if opt["density_relaxation"] == "spring" else 1, int(opt["clamp"] == "stiffness")],
                                   [self.kappa_step, kappa, self.error_sum], device=m.device, per_range=("error_sum",))
         correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [ctx, state.position, self.kappa_step, self.dt_array],
                                  [velocity, kappa], device=m.device)
@@ -487,7 +495,8 @@ class SolverDFSPH(SolverBase):
                 self._solve(state, self.kappa_position, divergence=2, tolerance=opt["max_density_error"], warm=0.0, warm_power=0,
                             min_iterations=opt["min_iterations"], slot=2, velocity=self.displacement_rate)
             else:
-                self._solve(state, state.kappa, divergence=0, tolerance=opt["max_density_error"], warm=opt["density_warm_start"], warm_power=2,
+                self._solve(state, state.kappa, divergence=0, tolerance=opt["max_density_error"], warm=opt["density_warm_start"],
+                            warm_power=0 if opt["density_relaxation"] == "spring" else 2,
                             min_iterations=opt["min_iterations"], corrected=corrected and bool(opt["density_gradient_correction"]))
             once(wp.launch, pressure_from_kappa_kernel, dim=n, inputs=[state.kappa, state.kappa_divergence, state.density], outputs=[state.pressure], device=dev)
         with t.phase("integrate"):
