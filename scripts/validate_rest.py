@@ -14,6 +14,8 @@ rest state of the discrete equations, so any speed there is the solver's own.
   python scripts/validate_rest.py                       (r = 0.0125 m, 800 particles; about a minute)
   python scripts/validate_rest.py --radius 0.02 --window 0.2
   python scripts/validate_rest.py --set solver.warm_start=false
+  python scripts/validate_rest.py --radius 0.025 --settle 12 --max-steps 2000 --rest-options   (the options that keep it at rest)
+  python scripts/validate_rest.py --history 20 --radius 0.025    (max |v| and RMS |v| per 0.5 s at the CFL step, then stop)
 """
 from __future__ import annotations
 
@@ -34,6 +36,8 @@ from warpsph.solvers.common import SOLVE_DENSITY_ITERATIONS  # noqa: E402
 
 TARGET = 1e-3  # m/s, issue 14
 STEPS = (1e-5, 1e-4, 1e-3, math.inf)  # s; inf: the adaptive CFL step
+REST_OPTIONS = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_relaxation_time=0.02",
+                'solver.clamp="stiffness"', "solver.density_warm_start=1.0")  # as tests/test_rest.py (docs/validation.md "Resting tank")
 
 
 def build(radius: float, overrides: list[str], device: str | None) -> "warpsph.Simulation":
@@ -82,6 +86,23 @@ def report(label: str, f: dict) -> str:
             f"(end {f['end']:.2e}, RMS {f['rms']:.2e}), density iterations {f['iterations']:.1f}  [{verdict} {TARGET:g} m/s]")
 
 
+def history(sim, end: float) -> int:
+    """Print max |v| / RMS |v| [m/s] over each 0.5 s at the adaptive step up to end [s]."""
+    mark, peak, cells = 0.5, 0.0, []
+    while sim.time < end:
+        sim.step()
+        v = speeds(sim)
+        peak = max(peak, float(v.max()))
+        if sim.time >= mark:
+            cells.append(f"{mark:g} s: {peak:.1e}/{np.sqrt(np.mean(v**2)):.1e}")
+            mark, peak = mark + 0.5, 0.0
+    print(f"tank: {sim.model.fluid_count} particles, CFL step "
+          f"{sim.solver.dt:.2e} s; max |v| / RMS |v| [m/s] per 0.5 s:")
+    for k in range(0, len(cells), 6):
+        print("  " + "  ".join(cells[k:k + 6]))
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--radius", type=float, default=0.0125, help="particle radius [m] (default 0.0125: 800 particles)")
@@ -89,8 +110,14 @@ def main() -> int:
     ap.add_argument("--window", type=float, default=0.5, help="time at each fixed dt after settling [s]")
     ap.add_argument("--max-steps", type=int, default=5000, help="at most this many steps per window")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override (repeatable)")
+    ap.add_argument("--rest-options", action="store_true", help="add REST_OPTIONS (the DFSPH options that keep the tank at rest)")
+    ap.add_argument("--history", type=float, metavar="T", help="only print max |v| and RMS |v| per 0.5 s at the CFL step up to T [s]")
     ap.add_argument("--device", default=None)
     args = ap.parse_args()
+    if args.rest_options:
+        args.set = [*REST_OPTIONS, *args.set]
+    if args.history:
+        return history(build(args.radius, args.set, args.device), args.history)
 
     t0 = time.perf_counter()
     sim = build(args.radius, args.set, args.device)

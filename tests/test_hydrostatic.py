@@ -123,8 +123,8 @@ def test_wcsph_tank_stays_finite_and_inside(tank):
 # --- a step shortened by dt_limit (what Simulation.run does at every frame boundary) ----------------------
 
 
-def _settled_small_tank(tank):
-    sim = tank(0.02, end_time=2.0)  # dt = dt_max = 5 ms throughout (CFL and viscous limits are looser)
+def _settled_small_tank(tank, extra=()):
+    sim = tank(0.02, end_time=2.0, extra=extra)  # dt = dt_max = 5 ms throughout (CFL and viscous limits are looser)
     while sim.time < 1.0:
         sim.step()
     return sim
@@ -160,7 +160,23 @@ def test_dfsph_pressure_of_a_short_step(tank):
     """The pressure a frame reports must not depend on how long the frame's last step was: the bulk fit
     p0 after a step shortened to 0.05 dt is within 10 % (about 4 sigma of the per-step scatter) of the mean
     p0 of the full steps before it."""
-    sim = _settled_small_tank(tank)
+    _check_pressure_of_a_short_step(tank, ())
+
+
+SPRING = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_relaxation_time=0.02",
+          'solver.clamp="stiffness"', "solver.density_warm_start=1.0")  # tests/test_rest.py REST_OPTIONS
+
+
+def test_dfsph_spring_relaxation_pressure_of_a_short_step(tank):
+    """With density_relaxation = "spring" (T = 20 ms > dt) the density solve's stiffness is
+    (rho_i - rho0) factor_i / T^2 + the velocity part, neither of which depends on dt, and the pressure is carried
+    whole (density_warm_start = 1, clamp = "stiffness"): the test above holds (p0 after a 0.05 dt step within 10 %
+    of the full steps' mean)."""
+    _check_pressure_of_a_short_step(tank, SPRING)
+
+
+def _check_pressure_of_a_short_step(tank, extra):
+    sim = _settled_small_tank(tank, extra)
     r, H = 0.02, fluid_height(sim)
     p0s = []
     for _ in range(20):

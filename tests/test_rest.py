@@ -46,9 +46,9 @@ def test_lattice_without_gravity_is_a_rest_state(device):
     assert max_speed(sim) < 0.1 * TARGET
 
 
-@pytest.mark.xfail(strict=True, reason="open (issue 14): a settled tank keeps a residual motion at every dt (here 0.35 m/s at "
-                   "dt = 1e-4 s and 0.17 m/s at 1e-3 s; scripts/validate_rest.py, docs/validation.md 'Resting tank'): present "
-                   "with and without side walls and free surface, absent without gravity")
+@pytest.mark.xfail(strict=True, reason="open (issue 14) with the default DFSPH options: a settled tank keeps a residual motion "
+                   "at every dt (here 0.35 m/s at dt = 1e-4 s and 0.17 m/s at 1e-3 s; scripts/validate_rest.py, docs/validation.md "
+                   "'Resting tank'); REST_OPTIONS below keep it at rest, but they are not the defaults (the cavity's density error)")
 @pytest.mark.parametrize("dt", [1e-4, 1e-3])
 def test_settled_tank_stays_at_rest(tank_at_rest, dt):
     """scenes/hydrostatic_2d.toml at r = 0.025 (200 particles), settled 1 s at the adaptive step, then
@@ -62,27 +62,32 @@ def test_settled_tank_stays_at_rest(tank_at_rest, dt):
     assert peak <= tolerance, f"max |v| {peak:.2e} m/s > {tolerance:.2e} m/s"
 
 
-def test_tank_with_plain_density_solve_comes_to_rest(device):
-    """With the density solve on the plain pair gradients (solver.density_gradient_correction = false) and
-    cold-started (solver.density_warm_start = 0) its stiffness is the Lagrange multiplier of the constraint
-    rho_i(x) = sum_j m W_ij = rho0 with the constraint's own gradient, so the pressure force does no work
-    besides the constraint's and the viscosity brings the tank to rest: scenes/hydrostatic_2d.toml at
-    r = 0.025 m, 12 s at the CFL step (dt = 5 ms), then 40 more CFL steps stay below
-    rest_tolerance(sim, dt, r) = min(1e-3 m/s, eta 2r / dt) (measured: 5e-5 m/s; with the default
-    corrected, warm-started density solve 0.06 m/s). Shorter fixed steps still miss it (xfail above)."""
+REST_OPTIONS = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_relaxation_time=0.02",
+                'solver.clamp="stiffness"', "solver.density_warm_start=1.0")
+"""The DFSPH options that keep a resting tank at rest (docs/validation.md "Resting tank", docs/methods.md "Resting fluid"):
+the density solve on the plain gradients of the density sum it constrains, its arrangement error as a restoring
+stiffness (rho_i - rho0) factor_i / T^2 that does not depend on dt (T = 20 ms, 4x this scene's dt_max), and its
+pressure carried whole from step to step with the stiffness, not the residual, clamped at 0."""
+
+
+def test_rest_options_keep_a_settled_tank_at_rest_at_every_dt(device):
+    """scenes/hydrostatic_2d.toml at r = 0.025 m with REST_OPTIONS, settled 12 s at the CFL step (5 ms), then
+    40 steps at each of dt = 1e-5, 1e-4, 1e-3 s and the CFL step, one after the other (each change of dt is a
+    disturbance): max |v| <= rest_tolerance(sim, dt, r) = min(1e-3 m/s, eta 2r / max(dt, T)) at every dt
+    (measured: 2e-5 m/s at every dt; with the defaults 0.06 .. 0.33 m/s)."""
     r = 0.025
     scene = load_scene(warpsph.cli.shipped_scenes()["hydrostatic_2d"],
-                       overrides=[f"simulation.particle_radius={r}", "simulation.end_time=20",
-                                  "solver.density_gradient_correction=false", "solver.density_warm_start=0"])
+                       overrides=[f"simulation.particle_radius={r}", "simulation.end_time=20", *REST_OPTIONS])
     sim = Simulation(scene, device=device)
     while sim.time < 12.0:
         sim.step()
-    peak = 0.0
-    for _ in range(40):
-        sim.step()
-        peak = max(peak, max_speed(sim))
-    tolerance = rest_tolerance(sim, sim.solver.dt, r)
-    assert peak <= tolerance, f"max |v| {peak:.2e} m/s > {tolerance:.2e} m/s at dt {sim.solver.dt:.2e} s"
+    for dt in (1e-5, 1e-4, 1e-3, np.inf):
+        peak = 0.0
+        for _ in range(40):
+            sim.step(dt_limit=dt)
+            peak = max(peak, max_speed(sim))
+        tolerance = rest_tolerance(sim, sim.solver.dt, r)
+        assert peak <= tolerance, f"max |v| {peak:.2e} m/s > {tolerance:.2e} m/s at dt {sim.solver.dt:.2e} s"
 
 
 @pytest.fixture

@@ -20,11 +20,12 @@ The base solver (docs/methods.md, "Base solver") changes two things against the 
   solve alone (Jacobi, collocated) leaves modes it cannot see (alternate rows moving against each other),
   which only the density feedback of classic DFSPH holds, so "auto" uses it in fully periodic boxes only.
 
-A resting tank (issue 14, docs/validation.md "Resting tank"): the velocity-mode density solve constrains the
-density sum rho_i = sum_j m W_ij, whose exact gradient is the plain sum_j m gradW_ij; with the corrected
-g_ij its pressure force is not that gradient, the constraint force does work, and a settled tank keeps
-moving at ~0.05 m/s. density_gradient_correction = false (plain gradW_ij in that solve only) with
-density_warm_start = 0 lets it come to rest; both are options, the defaults are unchanged.
+A resting tank (issue 14; docs/methods.md "Resting fluid"): with the defaults a settled tank keeps moving at
+~0.05 m/s. Options that keep it at rest: density_gradient_correction = false (the velocity-mode density solve
+on plain gradW_ij, the gradient of the density sum it constrains, so its stiffness is a Lagrange multiplier),
+clamp = "stiffness" (a projected Jacobi: a warm start's excess can be taken back) or density_warm_start = 0,
+and density_relaxation = "spring" with density_relaxation_time above the step (the arrangement's density
+error as a stiffness (rho_i - rho0) factor_i / T^2, the same at every dt). The defaults are unchanged.
 """
 from __future__ import annotations
 
