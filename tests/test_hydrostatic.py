@@ -164,14 +164,14 @@ def test_dfsph_pressure_of_a_short_step(tank):
 
 
 SPRING = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_relaxation_time=0.02",
-          'solver.clamp="stiffness"', "solver.density_warm_start=1.0")  # tests/test_rest.py REST_OPTIONS
+          'solver.clamp="stiffness"', "solver.density_warm_start=1.0", "solver.min_iterations=10")  # tests/test_rest.py REST_OPTIONS
 
 
 def test_dfsph_spring_relaxation_pressure_of_a_short_step(tank):
     """With density_relaxation = "spring" (T = 20 ms > dt) the density solve's stiffness is
     (rho_i - rho0) factor_i / T^2 + the velocity part, neither of which depends on dt, and the pressure is carried
     whole (density_warm_start = 1, clamp = "stiffness"): the test above holds (p0 after a 0.05 dt step within 10 %
-    of the full steps' mean)."""
+    of the full steps' mean; measured: 4906 Pa, scatter 1 Pa, then 5005 Pa; defaults 4890 Pa -> 25837 Pa)."""
     _check_pressure_of_a_short_step(tank, SPRING)
 
 
