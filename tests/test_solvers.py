@@ -49,6 +49,17 @@ def test_tension_solve_in_a_periodic_box_aims_at_the_mean_density(periodic_box):
     assert e >= 0.95, e
 
 
+def test_stiffness_clamp_without_relaxation_uses_the_stable_default():
+    """solver.clamp = "stiffness" (signed residuals, the stiffness clamped) alone selects relaxation 0.5 as tension
+    does (measured: 1.0 blew the resting tank up at step 19); an explicit value is kept."""
+    from warpsph.cli import shipped_scenes
+
+    path = shipped_scenes()["hydrostatic_2d"]
+    assert warpsph.load_scene(path, overrides=['solver.clamp="stiffness"']).solver.options["relaxation"] == 0.5
+    assert warpsph.load_scene(path, overrides=['solver.clamp="stiffness"', "solver.relaxation=0.8"]).solver.options["relaxation"] == 0.8
+    assert warpsph.load_scene(path).solver.options["relaxation"] == 1.0
+
+
 def test_tension_without_relaxation_uses_the_stable_default():
     """solver.tension = true alone selects relaxation 0.5 (an explicit value is kept). With 1.0 the
     lid-driven cavity (walls, no free surface) blew up within 5 steps (measured, 50 x 50 and 25 x 25);

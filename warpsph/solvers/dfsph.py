@@ -78,7 +78,7 @@ PARAMETERS = (
               "false: plain gradW_ij there, the gradient of the density sum it constrains (measured: a settled tank then comes to rest)"),
     Param("density_warm_start", "float", 0.5, 0.0, 1.0, "1",
           "with warm_start, the fraction of the previous step's stiffness the density solve (density_correction = \"velocity\") "
-          "starts from on compressed particles; 0: a cold start (measured with density_gradient_correction = false: 0.5 keeps a settled "
+          "starts from on compressed particles (every particle with clamp = \"stiffness\"); 0: a cold start (measured with density_gradient_correction = false: 0.5 keeps a settled "
           "tank moving at 0.02 m/s, 0 lets it come to rest)"),
 )
 
@@ -159,7 +159,8 @@ def dfsph_corrected_gradient_factor_kernel(first: int, ctx: SPHContext, correcti
 def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float),
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt_array: wp.array(dtype=wp.float64), divergence: int,
                           min_neighbors: int, warm: int, slot: int, warm_scales: wp.array(dtype=wp.float64), tension: int, relaxation: float,
-                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float, relaxation_power: int, projected: int,
+                          mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float,
+                          relaxation_power: int, projected: int,
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
     """Residual of one solve (compression only) and the stiffness increment that removes it.
@@ -172,8 +173,10 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
     divergence = 2 (the position solve): residual rho_i + dt D_w rho - rho0 with v = w, the displacement
     rate, and the boundary particles at rest (`sph.displacement_density_rate`).
     Without tension only compression counts (residual clamped at 0: free surfaces), except for particles
-    with rho_i >= signed_above (a full support; the position mode's velocity and position solves). With tension (confined flows) the signed residual is
-    relaxed by `relaxation`. With mean_reference (tension in a fully periodic box without boundary
+    with rho_i >= signed_above (a full support; the position mode's velocity and position solves); with
+    projected != 0 (clamp = "stiffness") the residual stays signed and the step's stiffness kappa_i + k is
+    clamped at >= 0 instead (a projected Jacobi; the warm start then re-applies every particle's stiffness).
+    With tension (confined flows) the signed residual is relaxed by `relaxation`. With mean_reference (tension in a fully periodic box without boundary
     particles) the density solve's reference is the step's mean density rho0 + excess_sum / count
     instead of rho0: there the fluid's volume is fixed exactly, so only density differences can be removed;
     the mean's offset from rho0 is the kernel sum's bias on the strained particle arrangement
@@ -325,11 +328,12 @@ class SolverDFSPH(SolverBase):
 
     @classmethod
     def finish_options(cls, options: dict, given: set, fail) -> dict:
-        """min_iterations <= max_iterations; relaxation defaults to TENSION_RELAXATION with tension."""
+        """min_iterations <= max_iterations; relaxation defaults to TENSION_RELAXATION with tension or clamp = "stiffness"
+        (signed residuals both)."""
         if {"min_iterations", "max_iterations"} <= given and options["min_iterations"] > options["max_iterations"]:
             fail("min_iterations", f"must be <= max_iterations ({options['max_iterations']}), got {options['min_iterations']}")
         if (options.get("tension") or options.get("clamp") == "stiffness") and "relaxation" not in given:
-            options["relaxation"] = TENSION_RELAXATION  # the documented default with tension
+            options["relaxation"] = TENSION_RELAXATION  # the documented default with signed residuals
         return options
 
     def __init__(self, model, state, **kwargs):
