@@ -19,6 +19,13 @@ The base solver (docs/methods.md, "Base solver") changes two things against the 
   (+5 % in 0.5 s in an inviscid periodic vortex) and grows like 1/dt. With walls and gravity the velocity
   solve alone (Jacobi, collocated) leaves modes it cannot see (alternate rows moving against each other),
   which only the density feedback of classic DFSPH holds, so "auto" uses it in fully periodic boxes only.
+
+A resting tank (issue 14; docs/methods.md "Resting fluid"): with the defaults a settled tank keeps moving at
+~0.05 m/s. Options that keep it at rest: density_gradient_correction = false (the velocity-mode density solve
+on plain gradW_ij, the gradient of the density sum it constrains, so its stiffness is a Lagrange multiplier),
+clamp = "stiffness" (a projected Jacobi: a warm start's excess can be taken back) or density_warm_start = 0,
+and density_relaxation = "spring" with density_relaxation_time above the step (the arrangement's density
+error as a stiffness (rho_i - rho0) factor_i / T^2, the same at every dt). The defaults are unchanged.
 """
 from __future__ import annotations
 
@@ -52,10 +59,27 @@ PARAMETERS = (
     Param("density_relaxation_time", "float", 0.001, 0.0, 1.0, "s",
           "steps shorter than this remove the density error of the particle arrangement over this time, not within the step "
           "(the velocity that removes it is bounded by error * h / time instead of growing like 1 / dt); 0: always within the step"),
+    Param("density_relaxation", "str", "rate", choices=("rate", "spring"),
+          doc="how a step shorter than density_relaxation_time T weighs the arrangement's density error in the density solve: "
+              "\"rate\": (dt / T) (rho - rho0), removed at the rate error / T; \"spring\": (dt / T)^2 (rho - rho0), a restoring "
+              "pressure (rho - rho0) / T^2 that does not depend on dt, and the solve's error measured as (T / dt)^2 |residual|, so "
+              "its stiffness and iterations are those of any other dt (measured: a settled tank then rests at every dt from 1e-5 s "
+              "to the CFL step with T above the CFL step)"),
     Param("gradient_correction", "bool", True,
           doc="the solves use kernel-gradient-corrected pair gradients (L_i + L_j) / 2 gradW_ij (exact divergence of linear "
               "fields on strained particle sets, pair forces still equal and opposite); false: plain gradW_ij"),
     Param("warm_start", "bool", True, doc="start each solve from half the previous step's stiffness, on compressed particles (measured: half is calm, all of it agitates a resting tank)"),
+    Param("clamp", "str", "residual", choices=("residual", "stiffness"),
+          doc="without tension, how the solves keep the pressure from pulling: \"residual\" (DFSPH: residuals clamped at 0, so an "
+              "iteration only adds stiffness and a warm start's excess stays), \"stiffness\" (signed residuals, the step's stiffness "
+              "kappa_i clamped at >= 0: a projected Jacobi that can take back a warm start's excess; relaxation 0.5 unless given)"),
+    Param("density_gradient_correction", "bool", True,
+          doc="with gradient_correction, the density solve (density_correction = \"velocity\") uses the corrected pair gradients too; "
+              "false: plain gradW_ij there, the gradient of the density sum it constrains (measured: a settled tank then comes to rest)"),
+    Param("density_warm_start", "float", 0.5, 0.0, 1.0, "1",
+          "with warm_start, the fraction of the previous step's stiffness the density solve (density_correction = \"velocity\") "
+          "starts from on compressed particles (every particle with clamp = \"stiffness\"); 0: a cold start (measured with density_gradient_correction = false: 0.5 keeps a settled "
+          "tank moving at 0.02 m/s, 0 lets it come to rest)"),
 )
 
 
@@ -137,18 +161,23 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt_array: wp.array(dtype=wp.float64), divergence: int,
                           min_neighbors: int, warm: int, slot: int, warm_scales: wp.array(dtype=wp.float64), tension: int, relaxation: float,
                           mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float,
+                          relaxation_power: int, projected: int,
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
     """Residual of one solve (compression only) and the stiffness increment that removes it.
 
     divergence = 1: residual dt D rho/Dt (0 for particles with fewer than min_neighbors neighbours);
-    divergence = 0: residual rho_i + dt D rho/Dt - rho0 (for dt < relaxation_time: (dt / relaxation_time)
-    (rho_i - rho0) + dt D rho/Dt, a Baumgarte-style constraint stabilisation);
+    divergence = 0: residual rho_i + dt D rho/Dt - rho0 (for dt < relaxation_time T: (dt / T)^p (rho_i - rho0)
+    + dt D rho/Dt, a Baumgarte-style constraint stabilisation, p = relaxation_power: 1 removes the error at the
+    rate error / T; 2 makes it a restoring stiffness (rho_i - rho0) factor_i / T^2 independent of dt, and then
+    the error the stopping test sums is (T / dt)^2 |residual|, so the solve is the same at every dt < T);
     divergence = 2 (the position solve): residual rho_i + dt D_w rho - rho0 with v = w, the displacement
     rate, and the boundary particles at rest (`sph.displacement_density_rate`).
     Without tension only compression counts (residual clamped at 0: free surfaces), except for particles
-    with rho_i >= signed_above (a full support; the position mode's velocity and position solves). With tension (confined flows) the signed residual is
-    relaxed by `relaxation`. With mean_reference (tension in a fully periodic box without boundary
+    with rho_i >= signed_above (a full support; the position mode's velocity and position solves); with
+    projected != 0 (clamp = "stiffness") the residual stays signed and the step's stiffness kappa_i + k is
+    clamped at >= 0 instead (a projected Jacobi; the warm start then re-applies every particle's stiffness).
+    With tension (confined flows) the signed residual is relaxed by `relaxation`. With mean_reference (tension in a fully periodic box without boundary
     particles) the density solve's reference is the step's mean density rho0 + excess_sum / count
     instead of rho0: there the fluid's volume is fixed exactly, so only density differences can be removed;
     the mean's offset from rho0 is the kernel sum's bias on the strained particle arrangement
@@ -176,6 +205,7 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         rate = density_rate(ctx, i, x, v)
     k = float(0.0)
     err = float(0.0)
+    error_scale = float(1.0)  # the stopping test's weight of |err| (relaxation_power 2)
     if divergence == 1:
         if neighbor_count[i] >= min_neighbors:
             err = rate
@@ -190,17 +220,25 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         if dt >= relaxation_time:
             err = density[i] + dt * rate - reference
         else:  # the arrangement's error is removed over relaxation_time, not within one short step
-            err = (dt / relaxation_time) * (density[i] - reference) + dt * rate
-    if tension == 0 and density[i] < signed_above:
+            ratio = dt / relaxation_time
+            if relaxation_power == 2 and divergence == 0:  # (the position solve's displacement keeps the rate)
+                ratio = ratio * ratio
+                error_scale = 1.0 / ratio
+            err = ratio * (density[i] - reference) + dt * rate
+    clamp = tension == 0 and density[i] < signed_above
+    if clamp and projected == 0:
         err = wp.max(err, 0.0)
     k = relaxation * err * factor[i] / (dt * dt)
     if warm_scale > 0.0:
         k = float(0.0)
-        if err > 0.0 or tension != 0:
+        if err > 0.0 or tension != 0 or projected != 0:
             k = warm_scale * kappa[i]
         kappa[i] = 0.0
     else:
-        wp.atomic_add(error_sum, 0, wp.abs(err) / ctx.rest_density)
+        if clamp and projected != 0 and k < -kappa[i]:  # the step's stiffness stays >= 0; the rest of the residual is an expansion
+            k = -kappa[i]
+            err = 0.0
+        wp.atomic_add(error_sum, 0, error_scale * wp.abs(err) / ctx.rest_density)
     kappa_step[i] = k
 
 
@@ -291,11 +329,12 @@ class SolverDFSPH(SolverBase):
 
     @classmethod
     def finish_options(cls, options: dict, given: set, fail) -> dict:
-        """min_iterations <= max_iterations; relaxation defaults to TENSION_RELAXATION with tension."""
+        """min_iterations <= max_iterations; relaxation defaults to TENSION_RELAXATION with tension or clamp = "stiffness"
+        (signed residuals both)."""
         if {"min_iterations", "max_iterations"} <= given and options["min_iterations"] > options["max_iterations"]:
             fail("min_iterations", f"must be <= max_iterations ({options['max_iterations']}), got {options['min_iterations']}")
-        if options.get("tension") and "relaxation" not in given:
-            options["relaxation"] = TENSION_RELAXATION  # the documented default with tension
+        if (options.get("tension") or options.get("clamp") == "stiffness") and "relaxation" not in given:
+            options["relaxation"] = TENSION_RELAXATION  # the documented default with signed residuals
         return options
 
     def __init__(self, model, state, **kwargs):
@@ -360,7 +399,8 @@ class SolverDFSPH(SolverBase):
                                   [ctx, state.position, velocity, state.density, factor, self.neighbor_count,
                                    self.dt_array, int(divergence), self.min_neighbors, int(warm), int(slot), self.warm_scales,
                                    int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
-                                   m.fluid_count, self.excess_sum, signed_above, float(opt["density_relaxation_time"])],
+                                   m.fluid_count, self.excess_sum, signed_above, float(opt["density_relaxation_time"]),
+                                   2 if opt["density_relaxation"] == "spring" else 1, int(opt["clamp"] == "stiffness")],
                                   [self.kappa_step, kappa, self.error_sum], device=m.device, per_range=("error_sum",))
         correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [ctx, state.position, self.kappa_step, self.dt_array],
                                  [velocity, kappa], device=m.device)
@@ -465,8 +505,9 @@ class SolverDFSPH(SolverBase):
                 self._solve(state, self.kappa_position, divergence=2, tolerance=opt["max_density_error"], warm=0.0, warm_power=0,
                             min_iterations=opt["min_iterations"], slot=2, velocity=self.displacement_rate)
             else:
-                self._solve(state, state.kappa, divergence=0, tolerance=opt["max_density_error"], warm=0.5, warm_power=2,
-                            min_iterations=opt["min_iterations"], corrected=corrected)
+                self._solve(state, state.kappa, divergence=0, tolerance=opt["max_density_error"], warm=opt["density_warm_start"],
+                            warm_power=0 if opt["density_relaxation"] == "spring" else 2,
+                            min_iterations=opt["min_iterations"], corrected=corrected and bool(opt["density_gradient_correction"]))
             once(wp.launch, pressure_from_kappa_kernel, dim=n, inputs=[state.kappa, state.kappa_divergence, state.density], outputs=[state.pressure], device=dev)
         with t.phase("integrate"):
             if self.position_correction:
