@@ -91,8 +91,8 @@ def main() -> int:
             rows.append(("gradient correction L_i", lambda: launch_particles(gradient_correction_kernel, n, [s.ctx, st.density], [s.correction],
                                                                             device=m.device)))
             rows.append(("corrected gradients and factor", lambda: launch_particles(dfsph_corrected_gradient_factor_kernel, n, [s.ctx, s.correction],
-                                                                                    [s.corrected_fluid_grad if s.position_correction else s.ctx.fluid_grad,
-                                                                                     out.boundary_grad, s.factor_corrected], device=m.device)))
+                                                                                    [out.fluid_grad, out.boundary_grad, s.factor_corrected],
+                                                                                    device=m.device)))
         residual, correct = s._launches(st, st.kappa, divergence=0, warm=False, slot=0, corrected=bool(s.options["gradient_correction"]))
         rows += [("DFSPH residual pass", residual.launch), ("DFSPH correction pass", correct.launch)]
     print(f"{a.scene}: r = {a.radius} m, {n} fluid and {m.boundary_count} boundary particles, {sim.device}, after {a.steps} steps")

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import warpsph
+import warpsph.scene  # (apply_overrides below; imported here, not through another test module)
 from warpsph.analytic import taylor_green_velocity
 
 ROOT = Path(__file__).resolve().parents[1]

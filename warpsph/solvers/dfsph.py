@@ -449,11 +449,11 @@ class SolverDFSPH(SolverBase):
 
     def _corrected_context(self) -> SPHContext:
         """The SPH context whose pair gradients are the corrected ones (`dfsph_corrected_gradient_factor_kernel`).
-        The corrected gradients replace the lists' own in place (16 bytes a pair in all), except in the
-        position mode, whose position solve keeps the plain ones: there they go into arrays of their own,
-        as large as the lists' (reallocated only in an eager step)."""
+        The corrected gradients replace the lists' own in place, unless a later solve of the step reads the
+        plain ones (the position mode's position solve, or density_gradient_correction = false): there they
+        go into arrays of their own, as large as the lists' (reallocated only in an eager step)."""
         ctx = self.ctx
-        if not self.position_correction:
+        if not (self.position_correction or not self.options["density_gradient_correction"]):
             self.corrected_fluid_grad = self.corrected_boundary_grad = None
             self.ctx_corrected = ctx
             return ctx
