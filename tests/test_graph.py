@@ -367,3 +367,22 @@ def test_a_step_after_a_frame_refresh_reuses_its_lists(graph, monkeypatch, tmp_p
     reusing.load_checkpoint(tmp_path / "c.npz")
     steps(reusing, 1)
     assert flags[-2:] == [True, False], "a step after load_checkpoint must search"
+
+
+@pytest.mark.parametrize("case", ["micropolar", "moving-obstacle", "taylor-green-position"])
+def test_a_captured_field_refresh_equals_the_eager_one(case):
+    """`Simulation.refresh_fields` (an output frame's neighbours, density and curl) is captured and
+    replayed like the step (`solvers.base.FieldRefresh`): after each of several steps, the replayed
+    refresh gives the eager refresh's density and vorticity bit for bit, and the runs stay equal."""
+    eager, graph = make(case, "off"), make(case, "on")
+    for _ in range(6):
+        steps(eager, 2), steps(graph, 2)
+        fe, fg = eager.fluid_numpy(), graph.fluid_numpy()
+        for key in ("density", "vorticity"):
+            if EXACT:
+                np.testing.assert_array_equal(fg[key], fe[key], err_msg=key)
+            else:
+                np.testing.assert_allclose(fg[key], fe[key], rtol=1e-4, atol=1e-3, err_msg=key)
+    assert graph.solver.field_refresh.graph.replays >= 3
+    assert eager.solver.field_refresh.graph.replays == 0
+    assert_same_state(eager, graph)

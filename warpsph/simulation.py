@@ -20,7 +20,6 @@ from .parallel import cpu_threads
 from .run import RunSummary, run_simulation  # noqa: F401  (RunSummary re-exported: warpsph.simulation.RunSummary)
 from .solvers import SOLVERS
 from .solvers.base import GRAPH_MODES
-from .sph import curl_velocity_kernel
 from .timers import PhaseTimers
 from . import warp_runtime
 
@@ -180,13 +179,9 @@ class Simulation:
         starts from these positions, so it reuses the lists instead of searching again, unless positions or
         order change first through set_fluid_numpy, a reorder or load_checkpoint (write `state` arrays
         directly only through those)."""
-        s = self.solver
         self.model.move_boundaries(self.time)
-        s.update_neighbors(self.state)
+        self.solver.field_refresh.refresh(self.state, self._curl)  # (captured and replayed like the step)
         self._lists_built_at = (self.step_count, self._edits)
-        s.compute_density(self.state)
-        wp.launch(curl_velocity_kernel, dim=self.model.fluid_count,
-                  inputs=[s.ctx, self.state.position, self.state.velocity, self.state.density], outputs=[self._curl], device=self.device)
 
     def _order(self) -> np.ndarray:
         return np.argsort(self.state.particle_id.numpy(), kind="stable")

@@ -96,8 +96,9 @@ class SPHContext:
     """What every SPH pass reads: kernel constants, fluid constants, this step's CSR lists, walls.
 
     fluid_offsets/fluid_indices: CSR fluid->fluid neighbours (self excluded); fluid_position: the fluid
-    positions [m] the lists index (the state's, moved in place during the step). A pass computes x_ij
-    (`fluid_offset`, `wall_offset`) at the current positions and gradW_ij from it; per pair the lists
+    positions [m] of the lists (a copy taken at their build and at each `SolverBase.refresh_pairs`: the
+    state's positions move during the step). A pass computes x_ij (`fluid_offset`, `wall_offset`) at
+    those positions and gradW_ij from it; per pair the lists
     store W_ij (fluid_w, at the positions of the build or of the last `SolverBase.refresh_pairs`) and the
     pressure solve's gradient, fluid_grad (gradW_ij at the build, which the DFSPH solver may replace in
     place by its corrected gradient for the rest of the step: read it only in the pressure solve's passes);
@@ -301,6 +302,13 @@ def curl_velocity_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.arra
 
 
 @wp.kernel
+def curl_field_kernel(first: int, ctx: SPHContext, v: wp.array(dtype=wp.vec3), density: wp.array(dtype=float), curl: wp.array(dtype=wp.vec3)):
+    """curl[i] = <curl v>_i [1/s] at the lists' positions (a particle range from `first`; `parallel.launch_particles`)."""
+    i = first + wp.tid()
+    curl[i] = curl_velocity(ctx, i, ctx.fluid_position, v, density)
+
+
+@wp.kernel
 def gradient_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), f: wp.array(dtype=float), density: wp.array(dtype=float),
                     grad: wp.array(dtype=wp.vec3)):
     """<grad f>_i = sum_j V_j (f_j - f_i) gradW_ij (fluid neighbours only)."""
@@ -310,7 +318,7 @@ def gradient_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), f: wp.array(dty
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
-        g += ((ctx.mass / density[j]) * (f[j] - f[i])) * cubic_grad(fluid_offset(ctx, x[i], j), ctx.kp)
+        g += ((ctx.mass / density[j]) * (f[j] - f[i])) * cubic_grad(fluid_offset(ctx, ctx.fluid_position[i], j), ctx.kp)
         n += 1
     grad[i] = g
 
@@ -332,7 +340,7 @@ def divergence_kernel(ctx: SPHContext, x: wp.array(dtype=wp.vec3), v: wp.array(d
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
-        d += (ctx.mass / density[j]) * wp.dot(v[j] - v[i], cubic_grad(fluid_offset(ctx, x[i], j), ctx.kp))
+        d += (ctx.mass / density[j]) * wp.dot(v[j] - v[i], cubic_grad(fluid_offset(ctx, ctx.fluid_position[i], j), ctx.kp))
         n += 1
     div[i] = d
 

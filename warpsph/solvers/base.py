@@ -11,7 +11,7 @@ from ..errors import SimulationError
 from ..neighbors import NeighborList, SharedScratch
 from ..parallel import launch_particles, once, run_if
 from ..forces.base import StepView
-from ..sph import SPHContext, as_dt_array
+from ..sph import SPHContext, as_dt_array, curl_field_kernel
 from . import common as report_slots
 from .common import (REPORT_OVERFLOW, REPORT_SIZE, SOLVES_SIZE, add_scaled_kernel, begin_step_kernel, advect_kernel, density_kernel, fill_gravity_kernel,
                      gated_density_kernel, step_report_kernel, step_size_kernel, step_stats_kernel)
@@ -80,6 +80,7 @@ class SolverBase:
         self._boundary_grid_built = False
         n = model.fluid_count
         self.accel = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.list_position = wp.zeros(n, dtype=wp.vec3, device=dev)  # the fluid positions of the neighbour lists (SPHContext.fluid_position)
         self.stats = wp.zeros(3, dtype=float, device=dev)  # max|v| [m/s], non-finite, far-out counts (step_stats_kernel)
         self.ctx = None
         # particles may leave the domain by this much before the run is stopped as a blow-up
@@ -99,6 +100,7 @@ class SolverBase:
         self.reuse_lists = False  # host copy of search_needed == 0, during a step
         self.gate_open = wp.ones(1, dtype=int, device=dev)
         self.step_graph = StepGraph(self, resolve_graph_mode(graph, dev, n))  # capture/replay (solvers/graph.py)
+        self.field_refresh = FieldRefresh(self)  # an output frame's neighbours, density and curl (captured like the step)
         self.view = StepView(self)  # what force plug-ins and shifting may read (forces/base.py)
 
     # --- the step graph's state, read by callers and tests ---------------------------------------
@@ -142,7 +144,7 @@ class SolverBase:
         self.boundary_neighbors.search(state.position, m.boundary_position, rebuild_grid=m.moving or not self._boundary_grid_built)
         self._boundary_grid_built = True
         fields = {"kp": m.kernel, "mass": m.particle_mass, "rest_density": m.rest_density, "dimension": m.dimension,
-                  "fluid_position": state.position, "boundary_position": m.boundary_position, "boundary_velocity": m.boundary_velocity,
+                  "fluid_position": self.list_position, "boundary_position": m.boundary_position, "boundary_velocity": m.boundary_velocity,
                   "boundary_motion_velocity": m.boundary_motion_velocity, "boundary_psi": m.boundary_psi,
                   "boundary_noslip": m.boundary_noslip, "boundary_angular_velocity": m.boundary_angular_velocity}
         for prefix, nl in (("fluid", self.fluid_neighbors), ("boundary", self.boundary_neighbors)):
@@ -152,6 +154,11 @@ class SolverBase:
         for name, value in fields.items():  # persistent: arrays re-set when reallocated (kp every step: Warp copies structs)
             if getattr(self.ctx, name) is not value:
                 setattr(self.ctx, name, value)
+        self.copy_list_positions(state)
+
+    def copy_list_positions(self, state) -> None:
+        """The lists' positions (SPHContext.fluid_position) <- the fluid's, at a build (capturable)."""
+        once(wp.copy, self.list_position, state.position)
 
     def refresh_pairs(self, state, gate: wp.array | None = None) -> None:
         """After a small move of the fluid (a particle-shifting pass): W_ij of this step's pairs and the
@@ -160,7 +167,7 @@ class SolverBase:
         missed until the next neighbour search; its W is ~0). With a gate (int array), only while
         gate[0] != 0."""
         launch_particles(gated_density_kernel, self.model.fluid_count,
-                         [self.ctx, self.gate_open if gate is None else gate], [state.density], device=self.model.device)
+                         [self.ctx, state.position, self.gate_open if gate is None else gate], [state.density], device=self.model.device)
 
     def compute_density(self, state) -> None:
         launch_particles(density_kernel, self.model.fluid_count, [self.ctx], [state.density], device=self.model.device)
@@ -272,6 +279,7 @@ class SolverBase:
         overflowed (`search_ok`), `advance`."""
         m = self.model
         once(wp.launch, begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
+        self.copy_list_positions(state)  # (also in a step that reuses the lists: the positions are those they were built at)
         self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report,
                                               slot=REPORT_OVERFLOW, query_needed=self.search_needed)
         self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
@@ -320,3 +328,53 @@ def check_blow_up(bad: int, outside: int) -> None:
         raise SimulationError(f"{bad} particle(s) have non-finite position or velocity (NaN/inf); try a smaller dt_max or cfl")
     if outside:
         raise SimulationError(f"{outside} particle(s) left the domain by more than ten times its size; the run blew up (try a smaller dt_max or cfl)")
+
+
+class FieldRefresh:
+    """Neighbours, density and <curl v> at the current positions, for an output frame
+    (`Simulation.refresh_fields`), captured and replayed like the step (`StepGraph`, with this object as
+    its "solver"): launched eagerly, the search waits on the host twice per list and each split launch
+    on a thread's wake-up (measured 13 ms against 3.5 ms in a graph at 8,000 particles on two threads).
+    A replay whose lists overflow is redone eagerly, where they grow."""
+
+    def __init__(self, solver):
+        self.solver = solver
+        self.model = solver.model
+        self.timers = solver.timers
+        self.report = solver.report
+        self.reuse_lists = False
+        self.curl = None
+        self.always = wp.ones(1, dtype=int, device=solver.model.device)
+        self.graph = StepGraph(self, solver.step_graph.mode)
+
+    def refresh(self, state, curl: wp.array) -> None:
+        """density and curl (vec3 array, one per fluid particle) <- their values at the current positions."""
+        self.curl = curl
+        self.graph.step(state)
+
+    # --- the StepGraph interface (solvers/graph.py) -------------------------------------------
+    def eager_step(self, state) -> None:
+        s = self.solver
+        s.search_neighbors(state)
+        s.compute_density(state)
+        self._curl(state)
+
+    def capture_body(self, state) -> None:
+        s, m = self.solver, self.model
+        once(wp.launch, begin_step_kernel, dim=1, outputs=[s.search_ok, s.report], device=m.device)
+        s.copy_list_positions(state)
+        s.fluid_neighbors.search_on_device(state.position, state.position, ok=s.search_ok, overflow=s.report,
+                                           slot=REPORT_OVERFLOW, query_needed=self.always)
+        s.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=s.search_ok, overflow=s.report,
+                                              slot=REPORT_OVERFLOW, query_needed=self.always, rebuild=m.moving)
+        run_if(s.search_ok, lambda: (s.compute_density(state), self._curl(state)))
+
+    def build_grids(self, state) -> None:
+        self.solver.build_grids(state)
+
+    def fingerprint(self, state) -> tuple:
+        return self.solver.fingerprint(state) + (self.curl.ptr,)
+
+    def _curl(self, state) -> None:
+        launch_particles(curl_field_kernel, self.model.fluid_count, [self.solver.ctx, state.velocity, state.density], [self.curl],
+                         device=self.model.device)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..sph import SPHContext, cubic_w, fluid_offset, step_dt, wall_offset
+from ..sph import SPHContext, cubic_w, displacement, step_dt
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -33,25 +33,26 @@ def density_kernel(first: int, ctx: SPHContext, density: wp.array(dtype=float)):
 
 
 @wp.kernel
-def gated_density_kernel(first: int, ctx: SPHContext, gate: wp.array(dtype=int), density: wp.array(dtype=float)):
-    """After a small move of the fluid, keeping this step's pairs: W_ij of every listed fluid and boundary
-    pair at the current positions, and rho_i (`density_sum`) from them; nothing while gate[0] = 0 (a
-    device-side condition, so a captured step decides without the host)."""
+def gated_density_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), gate: wp.array(dtype=int), density: wp.array(dtype=float)):
+    """After a small move of the fluid to x, keeping this step's pairs: W_ij of every listed fluid and
+    boundary pair at x, rho_i (`density_sum`) from them and the lists' positions ctx.fluid_position <- x;
+    nothing while gate[0] = 0 (a device-side condition, so a captured step decides without the host)."""
     if gate[0] == 0:
         return
     i = first + wp.tid()
-    xi = ctx.fluid_position[i]
+    xi = x[i]
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
-        ctx.fluid_w[n] = cubic_w(wp.length(fluid_offset(ctx, xi, ctx.fluid_indices[n])), ctx.kp)
+        ctx.fluid_w[n] = cubic_w(wp.length(displacement(xi, x[ctx.fluid_indices[n]], ctx.kp.period)), ctx.kp)
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
-        ctx.boundary_w[n] = cubic_w(wp.length(wall_offset(ctx, xi, ctx.boundary_indices[n])), ctx.kp)
+        ctx.boundary_w[n] = cubic_w(wp.length(displacement(xi, ctx.boundary_position[ctx.boundary_indices[n]], ctx.kp.period)), ctx.kp)
         n += 1
     density[i] = density_sum(ctx, i)
+    ctx.fluid_position[i] = xi
 
 
 @wp.kernel
