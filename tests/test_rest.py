@@ -46,6 +46,33 @@ def test_lattice_without_gravity_is_a_rest_state(device):
     assert max_speed(sim) < 0.1 * TARGET
 
 
+def test_particle_mass_rules(device):
+    """fluid.particle_mass: "rest_lattice" (default) m = rho0 / sum_k W(x_k) over the lattice, so an interior
+    particle of the start lattice has rho = rho0 (to float32 round-off); "spacing_volume" m = rho0 (2r)^d
+    (SPlisHSPlasH 2.19's 2D rule), so the interior has rho0 (2r)^2 sum_k W(x_k), 1.00086 rho0 in 2D at h = 4r.
+    Both stay at rest without gravity between the floor and the lid, 20 steps: the rest lattice below a
+    tenth of the target (as above), the denser one below the target (measured 4.5e-4 m/s: its uniform
+    background pressure exerts no net force inside, but the walls' offset, `boundary.lattice.wall_offset`,
+    is set for the rest-lattice mass, so the rows at the floor and the lid move a little)."""
+    from warpsph.sph import lattice_kernel_sum
+
+    r, h = 0.025, 0.1
+    for rule, rho_interior in (("rest_lattice", 1000.0), ("spacing_volume", 1000.0 * (2 * r) ** 2 * lattice_kernel_sum(2 * r, h, 2))):
+        sim = Simulation(load_scene(BOX, overrides=["simulation.gravity=[0, 0]", f"fluid.particle_mass={rule}"]), device=device)
+        expected = 1000.0 / lattice_kernel_sum(2 * r, h, 2) if rule == "rest_lattice" else 1000.0 * (2 * r) ** 2
+        assert sim.model.particle_mass == pytest.approx(expected, rel=1e-12)
+        f = sim.fluid_numpy()
+        y = f["position"][:, 1]
+        interior = (y > h) & (y < 0.5 - h)  # a full support away from the floor and the lid (periodic in x)
+        np.testing.assert_allclose(f["density"][interior], rho_interior, rtol=2e-6)
+        for _ in range(20):
+            sim.step()
+        assert max_speed(sim) < (0.1 * TARGET if rule == "rest_lattice" else TARGET), rule
+    assert 1000.0 * (2 * r) ** 2 * lattice_kernel_sum(2 * r, h, 2) == pytest.approx(1000.86, abs=0.01)
+    with pytest.raises(Exception, match="particle_mass"):
+        load_scene(BOX, overrides=["fluid.particle_mass=volume"])
+
+
 @pytest.mark.xfail(strict=True, reason="open (issue 14): a settled tank keeps a residual motion at every dt (here 0.35 m/s at "
                    "dt = 1e-4 s and 0.17 m/s at 1e-3 s; scripts/validate_rest.py, docs/validation.md 'Resting tank'): present "
                    "with and without side walls and free surface, absent without gravity")

@@ -17,7 +17,8 @@ from .boundary.motion import BoundaryGroup, obstacle_keyframes
 from .boundary.motion_kernel import move_boundary_kernel
 from .boundary.volumes import boundary_volumes
 from .neighbors import any_within
-from .sph import kernel_params, lattice_kernel_sum
+from .scene.schema import particle_mass
+from .sph import kernel_params
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 
@@ -347,8 +348,8 @@ class ModelBuilder:
         lo, hi = tuple(dom.min), tuple(dom.max)
         period = tuple((hi[a] - lo[a]) if dom.periodic[a] else 0.0 for a in range(3))
         kp = kernel_params(h, d, period)
-        # mass correction once at set-up: a particle in the interior of the rest lattice has density rho0
-        mass = fl.rest_density / lattice_kernel_sum(2 * r, h, d)
+        # the mass rule (fluid.particle_mass); by default a particle in the interior of the rest lattice has density rho0
+        mass = particle_mass(fl.particle_mass, fl.rest_density, 2 * r, h, d)
         bpos, bvel, bnoslip, groups = self.boundary_particles()
         dev = self.device
         bpos_wp = wp.array(bpos.astype(np.float32), dtype=wp.vec3, device=dev)

@@ -59,6 +59,22 @@ SOLVER = (
     Param("name", "str", "dfsph", doc="pressure solver; its options follow in the same table", choices=tuple(SOLVERS)),
 )
 
+PARTICLE_MASS_RULES = ("rest_lattice", "spacing_volume")
+"""fluid.particle_mass: how the particle mass follows from rho0 and the spacing 2r (`particle_mass`)."""
+
+
+def particle_mass(rule: str, rest_density: float, spacing: float, h: float, dimension: int) -> float:
+    """The fluid particle mass [kg] (per unit depth in 2D) of `rule` (PARTICLE_MASS_RULES) for rest density
+    rho0 [kg/m^3], spacing 2r [m] and support radius h [m]."""
+    from ..sph import lattice_kernel_sum
+
+    if rule == "rest_lattice":
+        return rest_density / lattice_kernel_sum(spacing, h, dimension)
+    if rule == "spacing_volume":
+        return rest_density * spacing**dimension
+    raise ValueError(f"particle mass rule must be one of {', '.join(PARTICLE_MASS_RULES)}, not {rule!r}")
+
+
 MATERIAL = (
     Param("name", "str", "Fluid", doc="USD prim name, [A-Za-z_][A-Za-z0-9_]*"),
     Param("rest_density", "float", 1000.0, 0.0, None, "kg/m^3", "rest density rho0", low_open=True),
@@ -73,6 +89,10 @@ MATERIAL = (
           "at most A |v|_max dt / h = 0.06 each (at most 8; beyond that the step's shift is capped); 0 = off"),
     Param("vorticity", "str", "none", doc="vorticity method; its options go in [fluid.<method>]",
           choices=tuple(VORTICITY_METHODS)),
+    Param("particle_mass", "str", "rest_lattice", doc="particle mass m: \"rest_lattice\": rho0 / sum_k W(x_k) over the start lattice, "
+          "so its interior has rho0 exactly; \"spacing_volume\": rho0 (2r)^d, SPlisHSPlasH 2.19's 2D rule, whose lattice "
+          "starts 0.086 % denser (2D, h = 4r) and so carries a background pressure (docs/methods.md)",
+          choices=PARTICLE_MASS_RULES),
 )
 
 FLUID_BLOCK = (
@@ -231,6 +251,7 @@ class MaterialConfig:
     vorticity_options: dict
     viscosity_operator: str = "standard"
     shifting: float = 0.0
+    particle_mass: str = "rest_lattice"  # PARTICLE_MASS_RULES
     method_tables: dict = field(default_factory=dict)  # validated tables of the non-selected methods
 
 
