@@ -17,14 +17,23 @@ classical SPH and the micropolar model (SPlisHSPlasH's "Bender et al. 2017" with
 settings: vorticity nu_t 0.1, viscosityOmega 0.05, inertiaInverse 0.5; warpsph's published form with
 transfer_coefficient 0.1, inverse_microinertia 0.5, angular_xsph = 0.05 x 0.5).
 
-The box: warpsph's wall particles (2 layers) outside [0, 1]^2; SPlisHSPlasH's volume map (its 2D
-examples' boundary) of the box [-2r, 1 + 2r]^2, 3r from the outer particle rows as in its 2D dam
-break. A mesh on [0, 1]^2 or [-r, 1 + r]^2 overlaps the outer rows in its volume map (density up to
-1400 kg/m^3 there at 20 x 20, and the resting box blows up); [-2r, 1 + 2r]^2 leaves the resting box at
-rest (|v| < 0.03 m/s after 0.1 s). Its boundary particles (Akinci 2012, compare_dam_break_peer.py's
-choice) do not hold a completely filled 2D box at rest (2.8 m/s after 0.05 s).
+The box: warpsph's wall particles (2 layers) outside [0, 1]^2, free-slip; SPlisHSPlasH gets the same
+particles as its Akinci et al. 2012 boundary particles (`--peer-boundary particles`, the default: written
+to a bgeo file it reads, `write_bgeo`), so both codes see the same walls and compute the same volumes
+1 / sum_k W_bk. Its own 2D sampling of a box mesh is a single row 1.75 r apart, which does not hold a
+filled box at rest (2.8 m/s after 0.05 s). `--peer-boundary volume-map` is the earlier setup: its volume
+map of the box [-2r, 1 + 2r]^2 (a mesh on [0, 1]^2 or [-r, 1 + r]^2 overlaps the outer rows, density up to
+1,500 kg/m^3). There the outer rows have 0.85 rho0 at rest: the fluid has room to spread, and in the
+vortex it does, so the core cavitates (116 particles below 0.95 rho0, down to 455 kg/m^3, at 0.14 s)
+and collapses at 0.15 s (KE -11 % in four steps). That run is not a closed box vortex.
 
-  python scripts/compare_box_vortex_peer.py --n 50 --end-time 2 --csv results/validation.csv
+--published runs warpsph as PUBLISHED_METHOD (plain kernel gradients, SPlisHSPlasH's particle mass and
+Jacobi weight 0.5);
+--set KEY=VALUE adds warpsph scene overrides; --core sets rc. The script prints KE(t) / KE(0) every
+0.1 s for both codes and the largest difference of the two curves.
+
+  python scripts/compare_box_vortex_peer.py --n 50 --end-time 2 --published --csv results/validation.csv
+  python scripts/compare_box_vortex_peer.py --n 50 --end-time 2 --published --core 0.05
 
 The peer runs in the virtual environment $PEER_VENV (default ~/.cache/warpsph-peers/splishsplash, with
 pysplishsplash installed, as /work/shared/peers/splishsplash_dambreak.py creates it).
@@ -35,6 +44,7 @@ import argparse
 import json
 import math
 import os
+import struct
 import subprocess
 import sys
 import tempfile
@@ -49,23 +59,42 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import warpsph  # noqa: E402
 from warpsph.errors import WarpsphError  # noqa: E402
 from warpsph.scene.loading import parse_scene  # noqa: E402
+from warpsph.scene.overrides import apply_overrides  # noqa: E402
 
 VENV = os.environ.get("PEER_VENV", os.path.expanduser("~/.cache/warpsph-peers/splishsplash"))
 CORE = 0.1          # Lamb-Oseen core radius rc [m]
 U_MAX = 1.0         # peak speed [m/s]
 PEAK_A = 1.2564312086261697  # a = (rho / rc)^2 at the peak of (1 - exp(-a)) / sqrt(a)
-GAMMA = 2.0 * math.pi * CORE * U_MAX * math.sqrt(PEAK_A) / (1.0 - math.exp(-PEAK_A))  # circulation [m^2/s]
+
+
+def circulation(core: float = CORE) -> float:
+    """Gamma [m^2/s] of the Lamb-Oseen vortex of core radius `core` [m] whose peak speed is U_MAX."""
+    return 2.0 * math.pi * core * U_MAX * math.sqrt(PEAK_A) / (1.0 - math.exp(-PEAK_A))
+
+
+GAMMA = circulation()  # circulation [m^2/s] of the default core
 NU = 0.01           # kinematic viscosity [m^2/s]
 CFL, DT_MAX = 0.4, 0.005
 PEER_CFL_SCALE = 0.4  # SPlisHSPlasH's CFL step is cflFactor 0.4 (2r) / v_max (compare_dam_break_peer.py)
 MICROPOLAR = {"nu_t": 0.1, "viscosity_omega": 0.05, "inertia_inverse": 0.5}
+SAMPLE_INTERVAL = 0.1  # [s] KE(t) is sampled at the first step past each multiple of this
+PUBLISHED_METHOD = ("solver.gradient_correction=false", "fluid.particle_mass=spacing_volume", "solver.relaxation=0.5")
+"""warpsph's overrides for the published method as SPlisHSPlasH implements it: the DFSPH solves with plain
+kernel gradients (Bender & Koschier 2017; warpsph's base corrects them, `solver.gradient_correction`),
+SPlisHSPlasH's particle mass rho0 (2r)^2 (`fluid.particle_mass`; warpsph's default makes the start lattice's
+interior exactly rho0, SPlisHSPlasH's is 0.086 % denser and so holds a background pressure) and its Jacobi
+weight 0.5 (`solver.relaxation`; its iteration is p_i <- max(p_i + 0.5 residual_i factor_i / dt^k, 0)).
+The rest already agrees or does not matter here (docs/methods.md, "warpsph and SPlisHSPlasH"): the
+kernel, the solves' tolerances, iteration counts and warm start, the standard viscosity, the micropolar
+coefficients, the CFL step."""
 
 
-def lamb_oseen(position: np.ndarray) -> np.ndarray:
-    """Velocity [m/s] (n,3) of the Lamb-Oseen vortex at (0.5, 0.5) at positions (n,3) [m]."""
+def lamb_oseen(position: np.ndarray, core: float = CORE) -> np.ndarray:
+    """Velocity [m/s] (n,3) of the Lamb-Oseen vortex of core radius `core` [m] (peak speed U_MAX) at
+    (0.5, 0.5) at positions (n,3) [m]."""
     dx, dy = position[:, 0] - 0.5, position[:, 1] - 0.5
     r2 = np.maximum(dx * dx + dy * dy, 1e-30)
-    speed_over_r = GAMMA / (2.0 * math.pi * r2) * (1.0 - np.exp(-r2 / CORE**2))
+    speed_over_r = circulation(core) / (2.0 * math.pi * r2) * (1.0 - np.exp(-r2 / core**2))
     return np.c_[-dy * speed_over_r, dx * speed_over_r, np.zeros_like(dx)]
 
 
@@ -85,15 +114,23 @@ def warpsph_scene(n: int, end_time: float, micropolar: bool) -> dict:
             "walls": [{"name": "Box", "min": [0.0, 0.0], "max": [1.0, 1.0], "slip": "free-slip", "layers": 2}]}
 
 
-def run_warpsph(n: int, end_time: float, micropolar: bool) -> dict:
-    """KE(0), KE(end) [J per m], the lattice (n,2) and the particle count of one warpsph run."""
-    sim = warpsph.Simulation(parse_scene(warpsph_scene(n, end_time, micropolar), "box_vortex_2d.toml"))
+def run_warpsph(n: int, end_time: float, micropolar: bool, core: float = CORE, overrides=()) -> dict:
+    """KE(0), KE(end) [J per m], the lattice (n,2) and the particle count of one warpsph run; overrides:
+    "key.path=value" strings applied to the scene (as `warpsph run --set`)."""
+    data = apply_overrides(warpsph_scene(n, end_time, micropolar), list(overrides), "box_vortex_2d.toml")
+    sim = warpsph.Simulation(parse_scene(data, "box_vortex_2d.toml"))
     f = sim.fluid_numpy()
-    sim.set_fluid_numpy(velocity=lamb_oseen(f["position"]))
+    sim.set_fluid_numpy(velocity=lamb_oseen(f["position"], core))
     ke0 = kinetic_energy(sim.fluid_numpy())
-    sim.run()
+    curve = [(0.0, ke0)]
+
+    def sample(s) -> None:  # KE at the first step past each multiple of SAMPLE_INTERVAL
+        if s.time >= len(curve) * SAMPLE_INTERVAL - 1e-9:
+            curve.append((s.time, kinetic_energy(s.fluid_numpy())))
+
+    sim.run(progress=sample)
     return {"ke0": ke0, "ke_end": kinetic_energy(sim.fluid_numpy()), "lattice": f["position"][:, :2],
-            "particles": sim.model.fluid_count, "steps": sim.step_count}
+            "particles": sim.model.fluid_count, "steps": sim.step_count, "curve": np.array(curve)}
 
 
 def kinetic_energy(f: dict) -> float:
@@ -103,27 +140,43 @@ def kinetic_energy(f: dict) -> float:
 
 # --- SPlisHSPlasH --------------------------------------------------------------------------------
 
-def peer_scene(n: int, micropolar: bool, data_dir: str, dt_max: float = DT_MAX) -> dict:
-    """The box vortex as a SPlisHSPlasH 2D scene (the fluid block's lattice is checked against warpsph's)."""
+PEER_BOUNDARIES = ("particles", "volume-map")
+WALLS_FILE = "walls.bgeo"  # the boundary particles' file, beside the peer's scene file
+
+
+def peer_scene(n: int, micropolar: bool, data_dir: str, dt_max: float = DT_MAX, boundary: str = "particles") -> dict:
+    """The box vortex as a SPlisHSPlasH 2D scene (the fluid block's lattice is checked against warpsph's).
+
+    boundary "particles": SPlisHSPlasH's Akinci et al. 2012 boundary particles (boundaryHandlingMethod 0)
+    read from WALLS_FILE, which `run_peer` writes from warpsph's own wall particles (`wall_particles`), so
+    both codes see the same walls (and compute the same Akinci volumes 1 / sum_k W_bk from them).
+    "volume-map": its volume map (Bender et al. 2019) of the box [-2r, 1 + 2r]^2 (the earlier setup: its
+    outer rows have 0.85 rho0 at rest, so the fluid has room to spread and the vortex core cavitates)."""
+    if boundary not in PEER_BOUNDARIES:
+        raise ValueError(f"boundary must be one of {PEER_BOUNDARIES}, not {boundary!r}")
     r = 0.5 / n
     material = {"id": "Fluid", "density0": 1000, "viscosityMethod": 1, "Standard viscosity": {"viscosity": NU}}
     if micropolar:
         material.update({"vorticityMethod": 1, "Bender et al. 2017": {
             "vorticity": MICROPOLAR["nu_t"], "viscosityOmega": MICROPOLAR["viscosity_omega"],
             "inertiaInverse": MICROPOLAR["inertia_inverse"]}})
+    box = {"geometryFile": os.path.join(data_dir, "models", "UnitBox.obj"), "rotationAxis": [1, 0, 0], "rotationAngle": 0,
+           "isDynamic": False, "isWall": True}
+    if boundary == "particles":  # the particles are placed as read (translation 0, scale 1); the mesh only names the body
+        box.update(particleFile=WALLS_FILE, translation=[0, 0, 0], scale=[1, 1, 1])
+    else:
+        box.update(translation=[0.5, 0.5, 0], scale=[1 + 4 * r, 1 + 4 * r, 1], mapInvert=True, mapThickness=0.0,
+                   mapResolution=[2 * n, 2 * n, 4])
     return {
         "Configuration": {
             "sim2D": True, "particleRadius": r, "simulationMethod": 4, "gravitation": [0, 0, 0],
             "timeStepSize": 1e-4, "cflMethod": 1, "cflFactor": CFL / PEER_CFL_SCALE, "cflMaxTimeStepSize": dt_max,
-            "boundaryHandlingMethod": 2, "enableVTKExport": False, "enablePartioExport": False,
+            "boundaryHandlingMethod": 0 if boundary == "particles" else 2, "enableVTKExport": False, "enablePartioExport": False,
             "DFSPH": {"minIterations": 2, "maxIterations": 100, "maxError": 0.05,
                       "maxIterationsV": 100, "maxErrorV": 0.1, "enableDivergenceSolver": True},
         },
         "Materials": [material],
-        "RigidBodies": [{
-            "geometryFile": os.path.join(data_dir, "models", "UnitBox.obj"), "translation": [0.5, 0.5, 0],
-            "rotationAxis": [1, 0, 0], "rotationAngle": 0, "scale": [1 + 4 * r, 1 + 4 * r, 1], "isDynamic": False,
-            "isWall": True, "mapInvert": True, "mapThickness": 0.0, "mapResolution": [2 * n, 2 * n, 4]}],
+        "RigidBodies": [box],
         # SPlisHSPlasH's dense-mode-0 block puts particles at start + 2r (i + 1): this start, end and
         # translation give warpsph's lattice r, 3r, ..., 1 - r
         "FluidBlocks": [{"denseMode": 0, "start": [0.0, 0.0, -1.0], "end": [1.0 + 2 * r, 1.0 + 2 * r, 1.0],
@@ -131,11 +184,30 @@ def peer_scene(n: int, micropolar: bool, data_dir: str, dt_max: float = DT_MAX) 
     }
 
 
+def wall_particles(n: int) -> np.ndarray:
+    """Positions [m] (k,3) of warpsph's wall particles of the box vortex at n x n."""
+    sim = warpsph.Simulation(parse_scene(warpsph_scene(n, 0.01, False), "box_vortex_2d.toml"))
+    return sim.model.boundary_position.numpy().astype(np.float64)
+
+
+def write_bgeo(path: str, points: np.ndarray) -> None:
+    """Points (k,3) [m] as an uncompressed Houdini bgeo V5 file, the layout Partio's reader (SPlisHSPlasH's
+    particle files) expects: big-endian magic "Bgeo", 'V', version 5, point / primitive / group / attribute
+    counts (only positions), then x, y, z, w = 1 per point (float32), then an empty trailer."""
+    with open(path, "wb") as f:
+        f.write(struct.pack(">4sc", b"Bgeo", b"V"))
+        f.write(struct.pack(">4i", 5, len(points), 0, 0))   # version, points, primitives, point groups
+        f.write(struct.pack(">5i", 0, 0, 0, 0, 0))          # primitive groups, point / vertex / primitive / detail attributes
+        for x, y, z in np.asarray(points, dtype=np.float64):
+            f.write(struct.pack(">4f", x, y, z, 1.0))
+        f.write(struct.pack(">2B", 0x00, 0xFF))
+
+
 RUNNER = r'''
 import sys, json, math
 import numpy as np
 import pysplishsplash as sph
-scene_file, end_time, out_dir, gamma, core = sys.argv[1], float(sys.argv[2]), sys.argv[3], float(sys.argv[4]), float(sys.argv[5])
+scene_file, end_time, out_dir, gamma, core, sample = sys.argv[1], float(sys.argv[2]), sys.argv[3], float(sys.argv[4]), float(sys.argv[5]), float(sys.argv[6])
 base = sph.Exec.SimulatorBase()
 base.init(sceneFile=scene_file, useGui=False, useCache=False, stopAt=end_time, outputDir=out_dir, initialPause=False)
 base.initSimulation()
@@ -157,13 +229,17 @@ def ke():
 ke0 = ke()
 tm = sph.TimeManager.getCurrent()
 steps = [0]
+curve = [(0.0, ke0)]
 def count():
     steps[0] += 1
+    if tm.getTime() >= len(curve) * sample - 1e-9:
+        curve.append((tm.getTime(), ke()))
 base.setValueFloat(base.STOP_AT, end_time)
 base.setTimeStepCB(count)
 base.runSimulation()
-print("PEER-RESULT " + json.dumps({"ke0": ke0, "ke_end": ke(), "time": tm.getTime(), "steps": steps[0],
-                                    "particles": n, "lattice": pos[:, :2].tolist()}))
+boundary_count = sum(getattr(sim.getBoundaryModel(b), "numberOfParticles", lambda: 0)() for b in range(sim.numberOfBoundaryModels()))
+print("PEER-RESULT " + json.dumps({"boundary_particles": boundary_count, "ke0": ke0, "ke_end": ke(), "time": tm.getTime(), "steps": steps[0],
+                                    "particles": n, "lattice": pos[:, :2].tolist(), "curve": curve}))
 base.cleanup()
 '''
 
@@ -177,25 +253,33 @@ def system_libgldispatch() -> str:
     return ""
 
 
-def run_peer(n: int, end_time: float, micropolar: bool, dt_max: float = DT_MAX) -> dict:
-    """KE(0), KE(end), the lattice and the particle count of one SPlisHSPlasH run (in $PEER_VENV), its
-    step at most dt_max [s]."""
+def run_peer(n: int, end_time: float, micropolar: bool, dt_max: float = DT_MAX, core: float = CORE,
+             boundary: str = "particles") -> dict:
+    """KE(0), KE(end), the KE curve, the lattice and the particle count of one SPlisHSPlasH run (in
+    $PEER_VENV), its step at most dt_max [s], its walls `boundary` (`peer_scene`)."""
     py = os.path.join(VENV, "bin", "python")
     if not os.path.exists(py):
         raise WarpsphError(f"{VENV}: no peer virtual environment (create it with /work/shared/peers/splishsplash_dambreak.py)")
     with tempfile.TemporaryDirectory() as tmp:
         scene_path, runner = os.path.join(tmp, "box_vortex.json"), os.path.join(tmp, "runner.py")
         with open(scene_path, "w") as f:
-            json.dump(peer_scene(n, micropolar, os.path.join(VENV, "bin", "data"), dt_max), f)
+            json.dump(peer_scene(n, micropolar, os.path.join(VENV, "bin", "data"), dt_max, boundary), f)
+        if boundary == "particles":
+            write_bgeo(os.path.join(tmp, WALLS_FILE), wall_particles(n))
         with open(runner, "w") as f:
             f.write(RUNNER)
-        out = subprocess.run([py, runner, scene_path, repr(end_time), os.path.join(tmp, "out"), repr(GAMMA), repr(CORE)],
+        out = subprocess.run([py, runner, scene_path, repr(end_time), os.path.join(tmp, "out"), repr(circulation(core)), repr(core),
+                              repr(SAMPLE_INTERVAL)],
                              env=dict(os.environ, LD_PRELOAD=system_libgldispatch()), capture_output=True, text=True)
     lines = [line for line in out.stdout.splitlines() if line.startswith("PEER-RESULT ")]
     if out.returncode != 0 or not lines:
         raise WarpsphError(f"SPlisHSPlasH run failed (exit {out.returncode}): {out.stderr.strip()[-500:]}")
     r = json.loads(lines[-1][len("PEER-RESULT "):])
     r["lattice"] = np.array(r["lattice"])
+    r["curve"] = np.array(r["curve"])
+    if boundary == "particles" and r.get("boundary_particles") != len(wall_particles(n)):
+        raise WarpsphError(f"SPlisHSPlasH read {r.get('boundary_particles')} boundary particles from {WALLS_FILE}, "
+                           f"warpsph has {len(wall_particles(n))}")
     return r
 
 
@@ -207,34 +291,64 @@ def lattice_offset(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(key(a) - key(b), axis=1)))
 
 
+def ke_on_grid(curve: np.ndarray, ke0: float, end_time: float) -> np.ndarray:
+    """KE(t) / KE(0) at t = 0, SAMPLE_INTERVAL, ... <= end_time, interpolated linearly from (t, KE) samples."""
+    grid = np.arange(0.0, end_time + 1e-9, SAMPLE_INTERVAL)
+    return np.interp(grid, curve[:, 0], curve[:, 1] / ke0)
+
+
+def compare(n: int, end_time: float, core: float = CORE, overrides=(), boundary: str = "particles") -> list[dict]:
+    """Both methods in both codes: per method the KE left at end_time, the largest difference of the
+    KE curves, the lattice offset, particle and step counts."""
+    rows = []
+    for name, micropolar in (("classical", False), ("micropolar", True)):
+        w = run_warpsph(n, end_time, micropolar, core, overrides)
+        p = run_peer(n, end_time, micropolar, min(DT_MAX, end_time / w["steps"]), core, boundary)
+        cw, cp = ke_on_grid(w["curve"], w["ke0"], end_time), ke_on_grid(p["curve"], p["ke0"], end_time)
+        rows.append({"name": name, "warpsph": w["ke_end"] / w["ke0"], "splishsplash": p["ke_end"] / p["ke0"],
+                     "curve_gap": float(np.max(np.abs(cw - cp))), "curves": (cw, cp),
+                     "offset": lattice_offset(w["lattice"], p["lattice"]), "particles": (w["particles"], p["particles"]),
+                     "steps": (w["steps"], p["steps"])})
+        print(f"{name}: warpsph {w['steps']} steps, SPlisHSPlasH {p['steps']} steps (t = {p['time']:.3f} s)", flush=True)
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=50, help="particles per side (default 50)")
     ap.add_argument("--end-time", type=float, default=2.0, help="simulated time [s] (default 2)")
+    ap.add_argument("--core", type=float, default=CORE, help=f"vortex core radius rc [m] (default {CORE:g})")
+    ap.add_argument("--published", action="store_true", help="run warpsph as the published method (PUBLISHED_METHOD: "
+                    "plain kernel gradients in the solves)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="warpsph scene override (as warpsph run --set), repeatable")
+    ap.add_argument("--peer-boundary", choices=PEER_BOUNDARIES, default="particles",
+                    help="SPlisHSPlasH's walls: warpsph's wall particles as its Akinci boundary particles (default) or its volume map")
     ap.add_argument("--csv", help="append the figures to this results CSV")
     args = ap.parse_args()
-    rows = []
+    overrides = (list(PUBLISHED_METHOD) if args.published else []) + args.set
     try:
-        for name, micropolar in (("classical", False), ("micropolar", True)):
-            w = run_warpsph(args.n, args.end_time, micropolar)
-            p = run_peer(args.n, args.end_time, micropolar, min(DT_MAX, args.end_time / w["steps"]))
-            rows.append({"name": name, "warpsph": w["ke_end"] / w["ke0"], "splishsplash": p["ke_end"] / p["ke0"],
-                         "offset": lattice_offset(w["lattice"], p["lattice"]), "particles": (w["particles"], p["particles"]),
-                         "steps": (w["steps"], p["steps"])})
-            print(f"{name}: warpsph {w['steps']} steps, SPlisHSPlasH {p['steps']} steps (t = {p['time']:.3f} s)", flush=True)
+        rows = compare(args.n, args.end_time, args.core, overrides, args.peer_boundary)
     except WarpsphError as e:
         print(f"compare_box_vortex_peer.py: error: {e}", file=sys.stderr)
         return 2
-    print(f"\nLamb-Oseen vortex in the unit box, {args.n} x {args.n}, KE left at {args.end_time:g} s (KE(t) / KE(0))\n")
-    print("| method | warpsph | SPlisHSPlasH | difference | particles (warpsph / SPlisHSPlasH) | lattice offset [m] |")
-    print("|---|---|---|---|---|---|")
+    print(f"\nLamb-Oseen vortex (rc = {args.core:g} m) in the unit box, {args.n} x {args.n}, KE left at {args.end_time:g} s "
+          f"(KE(t) / KE(0)); warpsph {' '.join(overrides) or 'defaults'}; SPlisHSPlasH walls: {args.peer_boundary}\n")
+    print("| method | warpsph | SPlisHSPlasH | difference | largest curve difference | particles (warpsph / SPlisHSPlasH) | lattice offset [m] |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['name']} | {r['warpsph']:.3f} | {r['splishsplash']:.3f} | {r['warpsph'] - r['splishsplash']:+.3f} | "
-              f"{r['particles'][0]} / {r['particles'][1]} | {r['offset']:.2g} |")
+              f"{r['curve_gap']:.3f} | {r['particles'][0]} / {r['particles'][1]} | {r['offset']:.2g} |")
+    gain = [r["warpsph"] for r in rows], [r["splishsplash"] for r in rows]
+    print(f"| micropolar gain | {gain[0][1] - gain[0][0]:+.3f} | {gain[1][1] - gain[1][0]:+.3f} | | | | |")
+    print("\nKE(t) / KE(0) every", SAMPLE_INTERVAL, "s:")
+    for r in rows:
+        for code, c in zip(("warpsph", "SPlisHSPlasH"), r["curves"]):
+            print(f"  {r['name']:10s} {code:12s} " + " ".join(f"{x:.3f}" for x in c))
     if args.csv:
         from resultlog import append_rows
 
-        append_rows(args.csv, [{"case": f"box_vortex_{args.n}x{args.n}_{r['name']}_{code}", "figure": f"ke_left_{args.end_time:g}s", "value": r[code]}
+        tag = f"box_vortex_{args.n}x{args.n}" + (f"_rc{args.core:g}" if args.core != CORE else "")
+        append_rows(args.csv, [{"case": f"{tag}_{r['name']}_{code}", "figure": f"ke_left_{args.end_time:g}s", "value": r[code]}
                                for r in rows for code in ("warpsph", "splishsplash")],
                     command="python scripts/compare_box_vortex_peer.py " + " ".join(sys.argv[1:]))
     return 0
