@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 import warpsph
+import warpsph.model  # (ModelBuilder below; imported here, not through another test module)
 from warpsph.cli import shipped_scenes
 
 

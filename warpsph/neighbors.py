@@ -410,7 +410,9 @@ class NeighborList:
                 break
             self.stride = int(largest * 1.25) + 1  # rare: a compressed region; query again with room
         if self.indices.shape[0] < self.total:
-            capacity = int(self.total * 1.25) + 16
+            # room for a quarter more pairs (a start lattice's pairs at exactly h enter as it settles), but beyond a
+            # tenth at most 250,000 (5 MB; a list that outgrows its room is redone eagerly and captured again)
+            capacity = self.total + max(self.total // 10, min(self.total // 4, 250_000)) + 16
             if self.indices.shape[0] < 4 * n:  # a sparse list (a wall list as the fluid reaches the wall): room for 4 pairs a
                 capacity = max(capacity, 2 * self.indices.shape[0], 4 * n)  # particle at once (each growth is a new capture)
             self._allocate_pairs(capacity)

@@ -10,7 +10,7 @@ import warp as wp
 
 from ..params import Param
 from ..parallel import launch_particles, once
-from ..sph import SPHContext, as_dt_array, cubic_grad, curl_velocity, fluid_offset, step_dt, wall_offset
+from ..sph import SPHContext, as_dt_array, cubic_grad, fluid_offset, step_dt, wall_offset
 from .base import ForcePlugin, StateField
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
@@ -21,36 +21,44 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: ha
 
 
 @wp.func
-def spin_terms(ctx: SPHContext, i: int, omega: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
-    """One pass over i's neighbours for both spin sums, Vbar_ij = (V_i + V_j) / 2, V_b = psi_b / rho0:
+def spin_terms(ctx: SPHContext, i: int, v: wp.array(dtype=wp.vec3), omega: wp.array(dtype=wp.vec3), density: wp.array(dtype=float)):
+    """One pass over i's neighbours (gradW_ij computed once a pair) for both spin sums and the velocity's
+    curl, Vbar_ij = (V_i + V_j) / 2, V_b = psi_b / rho0:
     <curl omega>_i in the pairwise-antisymmetric form [1/(s m)],
         sum_j Vbar_ij gradW_ij x (omega_i + omega_j) + sum_b V_b gradW_ib x (omega_i + omega_b)
         (omega_b the wall's angular velocity, 0 for static and translating walls; no-slip walls only: a
         free-slip wall mirrors the spin, omega_b = -omega_i, and adds no torque), and
     the XSPH sum sum_j Vbar_ij (omega_j - omega_i) W_ij [rad/s] (fluid neighbours; antisymmetric in
-    i <-> j, so it leaves sum_i omega_i unchanged)."""
+    i <-> j, so it leaves sum_i omega_i unchanged), and <curl v>_i (`sph.curl_velocity`, the same sums
+    in the same order) [1/s]."""
     wi = omega[i]
+    ui = v[i]
     vi = ctx.mass / density[i]
     xi = ctx.fluid_position[i]
     c = wp.vec3(0.0)
     s = wp.vec3(0.0)
+    cv = wp.vec3(0.0)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
     while n < n_end:
         j = ctx.fluid_indices[n]
         vol = 0.5 * (vi + ctx.mass / density[j])
         wj = omega[j]
-        xij = fluid_offset(ctx, xi, j)
-        c += vol * wp.cross(cubic_grad(xij, ctx.kp), wi + wj)
+        g = cubic_grad(fluid_offset(ctx, xi, j), ctx.kp)
+        c += vol * wp.cross(g, wi + wj)
         s += (vol * ctx.fluid_w[n]) * (wj - wi)
+        cv += (ctx.mass / density[j]) * wp.cross(ui - v[j], g)
         n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
-        c += (ctx.boundary_noslip[b] * ctx.boundary_psi[b] / ctx.rest_density) * wp.cross(cubic_grad(wall_offset(ctx, xi, b), ctx.kp), wi + ctx.boundary_angular_velocity[b])
+        g = cubic_grad(wall_offset(ctx, xi, b), ctx.kp)
+        wall = ctx.boundary_noslip[b] * ctx.boundary_psi[b] / ctx.rest_density
+        c += wall * wp.cross(g, wi + ctx.boundary_angular_velocity[b])
+        cv += wall * wp.cross(ui - ctx.boundary_velocity[b], g)
         n += 1
-    return c, s
+    return c, s, cv
 
 
 @wp.kernel
@@ -64,9 +72,8 @@ def micropolar_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3), v
     omega_next_i = (omega_i + c S_i + dt beta <curl v>_i) / (1 + 2 dt beta), beta = nu_t / Theta = spin_rate,
     S_i = the XSPH sum of `spin_terms` (update_spin = 0: omega_next_i = omega_i, infinite microinertia)."""
     i = first + wp.tid()
-    curl_w, smooth = spin_terms(ctx, i, omega, density)
+    curl_w, smooth, cv = spin_terms(ctx, i, v, omega, density)
     accel[i] = accel[i] + nu_t * curl_w
-    cv = curl_velocity(ctx, i, x, v, density)
     curl_v[i] = cv
     wi = omega[i]
     if update_spin != 0:
