@@ -28,6 +28,49 @@ def test_couette_profile_is_linear_with_no_slip_at_both_walls(couette_scene):
     assert np.abs(v[:, 1]).max() < 0.02 * U
 
 
+def couette_no_slip_planes(shifting: float, r=0.01, height=0.2, width=0.2):
+    """Plane Couette flow (floor at rest, lid at U = 1 m/s, periodic in x) with the shipped Re = 100 cavity's
+    fluid, solver and dt (nu = 0.01, its spacing 2r = 0.02, DFSPH with tension, the consistent viscosity) and
+    shifting strength A = shifting, after 3 diffusion times H^2 / nu (the transient exp(-3 pi^2) ~ 1e-13 of
+    U): the line through the particles' u(y), averaged over 10 samples in the next 0.4 s, gives
+    (slope H / U, where it reaches u = 0 below y = 0 [r], where it reaches U above y = H [r])."""
+    cavity = warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"])
+    nu, dt_max = cavity.fluid.viscosity, cavity.simulation.dt_max
+    end = 3.0 * height**2 / nu
+    sim = warpsph.Simulation(warpsph.parse_scene({
+        "simulation": {"dimension": 2, "particle_radius": r, "gravity": [0, 0], "end_time": end + 0.4, "fps": 5, "dt_max": dt_max},
+        "domain": {"min": [0, -0.1], "max": [width, height + 0.1], "periodic": ["x"]},
+        "solver": {"name": cavity.solver.name, "tension": cavity.solver.options["tension"]},
+        "fluid": {"viscosity": nu, "shifting": shifting, "viscosity_operator": cavity.fluid.viscosity_operator},
+        "fluid_blocks": [{"min": [0, 0], "max": [width, height]}],
+        "walls": [{"name": "Bottom", "min": [0, 0], "max": [width, height], "faces": ["-y"], "layers": 2},
+                  {"name": "Top", "min": [0, 0], "max": [width, height], "faces": ["+y"], "velocity": [U, 0], "layers": 2}],
+    }))
+    sim.run(end_time=end)
+    y, u = [], []
+    for t in end + 0.04 * np.arange(1, 11):
+        sim.run(end_time=float(t))
+        f = sim.fluid_numpy()
+        y.append(f["position"][:, 1])
+        u.append(f["velocity"][:, 0])
+    slope, intercept = np.polyfit(np.concatenate(y), np.concatenate(u), 1)
+    return slope * height / U, (intercept / slope) / r, ((U - intercept) / slope - height) / r
+
+
+def test_the_cavity_shifting_keeps_couette_no_slip_at_the_walls():
+    """Shifting moves the no-slip plane of a sheared wall layer off the wall: plane Couette flow u = U y / H
+    with the shipped Re = 100 cavity's settings must reach u = 0 and u = U within 0.2 r of the wall surfaces
+    and have its slope U / H within 3 %. Measured (planes beyond each wall): 0.14 r, slope -1.4 % at the
+    scene's A = 1; A = 0.5 / 0.7 / 1.5 / 2 / 3: 0.09 / 0.11 / 0.18 / 0.22 / 0.28 r; A = 0: 0.52 r (the
+    unshifted arrangement disorders, row scatter 0.023 U). The wall slip is the lid-layer error of the
+    cavity's u profile (docs/validation.md)."""
+    cavity = warpsph.load_scene(warpsph.cli.shipped_scenes()["lid_driven_cavity_2d"])
+    slope, below, above = couette_no_slip_planes(cavity.fluid.shifting)
+    print(f"Couette, A = {cavity.fluid.shifting:g}: slope {slope:.4f} U / H, u = 0 at {below:+.3f} r, u = U at H {above:+.3f} r")
+    assert abs(below) < 0.2 and abs(above) < 0.2, (below, above)
+    assert slope == pytest.approx(1.0, abs=0.03)
+
+
 def poiseuille_profile(operator, r=0.01, height=0.2, nu=0.05, force=0.4, free_slip_top=False):
     """Steady plane Poiseuille flow driven by a body force f in +x between a no-slip wall y = 0 and a
     no-slip (or free-slip) wall y = H, periodic in x, after 2.5 diffusion times H^2 / nu:
