@@ -11,6 +11,7 @@ particle noise), and writes a plot (optional extra `plot`).
   python scripts/validate_cavity.py --end-time 20 --average 5 --plot cavity_re100.png   (the defaults: the README's bar)
   python scripts/validate_cavity.py --set fluid.vorticity=\\"micropolar\\"
   python scripts/validate_cavity.py --end-time 40 --set "walls[1].velocity=[0.1,0]"   (Re = 10, near Stokes flow)
+  python scripts/validate_cavity.py --fd-reference 128   (also against a converged finite-difference solution)
 
 It also prints the primary vortex's stream-function minimum psi_min / (U L) (first-order MLS
 interpolation on a 101 x 101 grid, averaged like the profiles; the minimum over the grid points
@@ -65,6 +66,9 @@ def main() -> int:
     ap.add_argument("--average", type=float, default=5.0,
                     help="average the profiles over the last AVERAGE seconds (every 0.1 s; the stream function every 0.5 s)")
     ap.add_argument("--plot", help="write a PNG of both profiles against Ghia")
+    ap.add_argument("--fd-reference", type=int, metavar="N",
+                    help="also print the RMS errors against the N x N finite-difference solution of scripts/cavity_reference_fd.py "
+                         "(a converged reference without Ghia's own error; needs scipy)")
     a = ap.parse_args()
     path = Path(a.scene) if a.scene.endswith(".toml") else ROOT / "scenes" / f"{a.scene}.toml"
     scene = warpsph.load_scene(path, overrides=[f"simulation.end_time={a.end_time}"] + a.set)
@@ -103,6 +107,18 @@ def main() -> int:
     print("  (Shepard-averaged profiles instead of MLS: u RMS {:.4f} U, max {:.4f} U; v RMS {:.4f} U, max {:.4f} U)".format(*errors(shepard)))
     (y, _, ur), (x, _, vr) = samples[0]
     u_mean, v_mean = mean_profiles(samples)
+    if a.fd_reference:
+        from scipy.interpolate import RectBivariateSpline
+
+        sys.path.insert(0, str(ROOT / "scripts"))
+        from cavity_reference_fd import solve_cavity
+
+        _, u_fd, v_fd, _ = solve_cavity(a.fd_reference, reynolds)
+        g = np.linspace(0.0, 1.0, a.fd_reference + 1)
+        eu = u_mean - RectBivariateSpline(g, g, u_fd).ev(np.full_like(y, 0.5), y)
+        ev = v_mean - RectBivariateSpline(g, g, v_fd).ev(x, np.full_like(x, 0.5))
+        print(f"  against the {a.fd_reference} x {a.fd_reference} finite-difference solution at Re = {reynolds:g}: "
+              f"u RMS {np.sqrt(np.mean(eu**2)):.4f} U, v RMS {np.sqrt(np.mean(ev**2)):.4f} U")
     print("  u - u_Ghia at y = " + " ".join(f"{yy:.3f}:{e:+.3f}" for yy, e in zip(y, u_mean - ur)))
     print("  v - v_Ghia at x = " + " ".join(f"{xx:.3f}:{e:+.3f}" for xx, e in zip(x, v_mean - vr)))
     psi = np.mean(psis, axis=0) / lid

@@ -133,7 +133,7 @@ def test_coarse_lid_driven_cavity_against_ghia():
     scene: DFSPH with tension, particle shifting and the consistent viscosity, no vorticity method): the
     profiles u on x = 0.5 and v on y = 0.5, averaged over t = 12..16 s every 0.1 s (the SPH flow keeps
     fluctuating by a few per cent around its steady state), are within RMS 0.07 U of Ghia et al. (1982)
-    (measured: 0.058 / 0.028 U with A = 3; with A = 2, sampled every 0.5 s, 0.051 / 0.021 U; with shifting A = 0.7 and the
+    (measured: 0.033 / 0.016 U with the scene's A = 1; 0.058 / 0.028 U with A = 3; with A = 2, sampled every 0.5 s, 0.051 / 0.021 U; with shifting A = 0.7 and the
     lid velocity in the density rate 0.040 / 0.022 U; plain DFSPH 0.042 / 0.026 U). This is the coarse
     version of scripts/validate_cavity.py (bar 0.01 U at 50 x 50): at 2r = 0.04 the near-lid stations
     y >= 0.96 lie within one particle spacing of the wall."""
