@@ -72,16 +72,16 @@ def main() -> int:
     a = ap.parse_args()
     path = Path(a.scene) if a.scene.endswith(".toml") else ROOT / "scenes" / f"{a.scene}.toml"
     scene = warpsph.load_scene(path, overrides=[f"simulation.end_time={a.end_time}"] + a.set)
+    lid = max(float(np.linalg.norm(w.velocity)) for w in scene.walls)  # the lid's speed U [m/s]
+    reynolds = lid / scene.fluid.viscosity if scene.fluid.viscosity > 0 else float("inf")
+    if a.fd_reference and reynolds > 100.0 * (1 + 1e-6):
+        ap.error(f"--fd-reference: the central-difference reference (scripts/cavity_reference_fd.py) is for Re <= 100, not {reynolds:g}")
     sim = warpsph.Simulation(scene)
     t0 = time.perf_counter()
     start = max(a.end_time - a.average, 0.0)
     steps = sim.run(end_time=start).steps
     samples, shepard, psis = [], [], []
-    lid = max(float(np.linalg.norm(w.velocity)) for w in scene.walls)  # the lid's speed U [m/s]
-    reynolds = lid / scene.fluid.viscosity if scene.fluid.viscosity > 0 else float("inf")
     table = min(GHIA_REYNOLDS, key=lambda re: abs(re - reynolds))  # the Ghia table compared against
-    if a.fd_reference and reynolds > 100.0 * (1 + 1e-6):
-        ap.error(f"--fd-reference: the central-difference reference (scripts/cavity_reference_fd.py) is for Re <= 100, not {reynolds:g}")
     ghia_psi = {100: (-0.1034, 0.617, 0.734), 1000: (-0.1179, 0.531, 0.563)}[table]
     analysis = 0.0
     count = max(1, int(round((a.end_time - start) / SAMPLE_EVERY)))
