@@ -161,15 +161,15 @@ class SolverBase:
         once(wp.copy, self.list_position, state.position)
 
     def refresh_pairs(self, state, gate: wp.array | None = None) -> None:
-        """After a small move of the fluid (a particle-shifting pass): W_ij of this step's pairs and the
-        density at the current positions (the passes compute x_ij and gradW_ij there themselves), keeping
-        the pairs: valid for moves small against h (a pair that comes within h is
-        missed until the next neighbour search; its W is ~0). With a gate (int array), only while
-        gate[0] != 0."""
+        """After a small move of the fluid (a particle-shifting pass): W_ij of this step's pairs, the density
+        and the lists' positions (from which the passes take x_ij and gradW_ij) at the current positions,
+        keeping the pairs: valid for moves small against h (a pair that comes within h is missed until
+        the next neighbour search; its W is ~0). With a gate (int array), only while gate[0] != 0."""
         launch_particles(gated_density_kernel, self.model.fluid_count,
                          [self.ctx, state.position, self.gate_open if gate is None else gate], [state.density], device=self.model.device)
 
     def compute_density(self, state) -> None:
+        """state.density <- the density sum over this step's pairs (`common.density_kernel`)."""
         launch_particles(density_kernel, self.model.fluid_count, [self.ctx], [state.density], device=self.model.device)
 
     def non_pressure_accelerations(self, state, dt: float | None = None) -> wp.array:
@@ -334,7 +334,7 @@ class FieldRefresh:
     """Neighbours, density and <curl v> at the current positions, for an output frame
     (`Simulation.refresh_fields`), captured and replayed like the step (`StepGraph`, with this object as
     its "solver"): launched eagerly, the search waits on the host twice per list and each split launch
-    on a thread's wake-up (measured 13 ms against 3.5 ms in a graph at 8,000 particles on two threads).
+    on a thread's wake-up (measured at 8,000 particles on two threads: 13.7 ms eagerly, 5.9 ms replayed).
     A replay whose lists overflow is redone eagerly, where they grow."""
 
     def __init__(self, solver):
