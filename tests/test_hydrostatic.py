@@ -79,29 +79,30 @@ def settled_dfsph(tank):
 
 
 def test_density_and_containment(settled_dfsph):
-    """|rho_i - rho0| / rho0 averaged over particles deeper than h below the free surface < 0.5 %.
+    """|rho_i - rho0| / rho0 averaged over particles deeper than h below the free surface < 0.1 % (issue 14's
+    bound for free-surface scenes).
 
     The solver holds the mean compression at its predicted positions <= 0.05 %; the frame density is
     recomputed at the advected positions (one step later) and includes rarefied particles, so 10x the solver
-    tolerance is allowed; particles within h of the surface have a truncated kernel support (density
+    tolerance would be allowed; particles within h of the surface have a truncated kernel support (density
     deficit up to ~30 %, not a solver error) and are excluded. Measured: 0.06 % mean, 0.17 % max."""
     f, r, H = settled_dfsph["final"], settled_dfsph["r"], settled_dfsph["H"]
     x, rho = f["position"], f["density"]
     assert_inside_tank(x, r)
     inner = x[:, 1] < H - 4 * r
     err = np.abs(rho[inner] - RHO0) / RHO0
-    assert err.mean() < 0.005, f"mean density error {100 * err.mean():.3f} %"
+    assert err.mean() < 0.001, f"mean density error {100 * err.mean():.3f} %"
     assert np.all(np.isfinite(f["velocity"])) and np.abs(f["velocity"]).max() < 0.5  # at rest: no splashing
 
 
 def test_hydrostatic_pressure(settled_dfsph):
     """p(y) = p0 + s y fitted in the bulk, averaged over the steps of the last 0.5 s:
-    p0 = rho0 g H within 5 % (extrapolated to the floor y = 0) and s = -rho0 g within 5 %.
-    Measured (r = 0.0125): p0 +2.5 %, s +3.9 %; the per-step scatter of p0 is 2.4 % (1 sigma)."""
+    p0 = rho0 g H within 2 % (extrapolated to the floor y = 0; issue 14's bound) and s = -rho0 g within 5 %.
+    Measured (r = 0.0125): p0 +0.7 %, s +1.8 %, over 133 steps."""
     fits, H = settled_dfsph["fits"], settled_dfsph["H"]
     p0, s = fits.mean(axis=0)
     assert len(fits) > 100
-    assert p0 == pytest.approx(RHO0 * G * H, rel=0.05), f"p0 {p0:.0f} Pa vs rho g H {RHO0 * G * H:.0f} Pa"
+    assert p0 == pytest.approx(RHO0 * G * H, rel=0.02), f"p0 {p0:.0f} Pa vs rho g H {RHO0 * G * H:.0f} Pa"
     assert s == pytest.approx(-RHO0 * G, rel=0.05), f"slope {s:.0f} Pa/m vs -rho g {-RHO0 * G:.0f} Pa/m"
 
 
