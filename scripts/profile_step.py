@@ -63,7 +63,7 @@ def main() -> int:
         rows += [(f"{name} {search} build", lambda nl=nl, p=points: nl.build_grid(p)),
                  (f"{name} query ({nl.total} pairs)", lambda nl=nl, p=points: nl._query(st.position, p)),
                  (f"{name} scan", lambda nl=nl: wp.utils.array_scan(nl.counts[:n], nl.offsets[1:], inclusive=True)),
-                 (f"{name} compact (index and gradW_ij)", lambda nl=nl, p=points: nl._compact(st.position, p, nl._always, nl._always))]
+                 (f"{name} compact (index, gradW_ij, W_ij)", lambda nl=nl, p=points: nl._compact(st.position, p, nl._always, nl._always))]
     nl = s.fluid_neighbors
     extent = [hi - lo for lo, hi in zip(m.domain_lo, m.domain_hi)]
     grids = []  # kept alive: a launch holds only the grid's id

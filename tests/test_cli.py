@@ -25,12 +25,7 @@ GOOD = (Path(__file__).parent / "data" / "tiny_2d.toml").read_text()  # the shar
 NATIVE_WARNING = "Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
 
 
-def cli(argv):
-    """main(argv)'s exit status; argparse errors leave through SystemExit(2) instead of a return value."""
-    try:
-        return main(argv)
-    except SystemExit as e:
-        return e.code
+cli = main  # main(argv) returns the exit status, argparse's usage errors (2) and --help (0) included
 
 
 def write(tmp_path, name, text):

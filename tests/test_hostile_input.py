@@ -189,11 +189,7 @@ CASES = {
 }
 
 
-def cli(argv):
-    try:
-        return main(argv)
-    except SystemExit as e:
-        return e.code
+cli = main  # main(argv) returns the exit status, argparse's usage errors (2) and --help (0) included
 
 
 def listing(folder):

@@ -22,11 +22,7 @@ TINY3D = (DATA / "tiny_3d_tank.toml").read_text()
 TINY2D = (DATA / "tiny_2d.toml").read_text()
 
 
-def cli(argv):
-    try:
-        return main(argv)
-    except SystemExit as e:
-        return e.code
+cli = main  # main(argv) returns the exit status, argparse's usage errors (2) and --help (0) included
 
 
 @pytest.fixture

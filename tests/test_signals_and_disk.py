@@ -109,11 +109,7 @@ def test_two_runs_started_together_get_their_own_files(tmp_path):
 
 # --- in-process
 
-def cli(argv):
-    try:
-        return main(argv)
-    except SystemExit as e:
-        return e.code
+cli = main  # main(argv) returns the exit status, argparse's usage errors (2) and --help (0) included
 
 
 @pytest.fixture

@@ -24,11 +24,7 @@ SCENE = str(ROOT / "scenes" / "hydrostatic_2d.toml")
 TINY = ["--set", "simulation.particle_radius=0.05", "--end-time", "0.1"]
 
 
-def cli(argv):
-    try:
-        return main(argv)
-    except SystemExit as e:
-        return e.code
+cli = main  # main(argv) returns the exit status, argparse's usage errors (2) and --help (0) included
 
 
 def rows(path):

@@ -342,7 +342,7 @@ class NeighborList:
         self.offsets = None
         self.counts = None
         self._scratch = SharedScratch(device) if scratch is None else scratch
-        self.total = 0  # pairs of the last eager `search` (a captured search does not update it)
+        self.total = 0  # pairs of the last eager `build` (a captured search does not update it)
         self._empty = True
         self.largest = reduction_array(int, device)  # one slot per particle range
         self.near = wp.zeros(1, dtype=wp.uint8, device=device)
@@ -381,11 +381,8 @@ class NeighborList:
         self.near_dims = wp.vec3i(*[int(d) for d in dims])
 
     def build(self, query: wp.array, points: wp.array, *, rebuild_grid: bool = True) -> None:
-        """Rebuild the list for `query` points among `points` (both vec3 arrays on this device)."""
-        self.search(query, points, rebuild_grid=rebuild_grid)
-
-    def search(self, query: wp.array, points: wp.array, *, rebuild_grid: bool = True) -> None:
-        """Grid, queries, counts, offsets and the CSR entries, growing the scratch stride and the pair
+        """Rebuild the list for `query` points among `points` (both vec3 arrays on this device): grid,
+        queries, counts, offsets and the CSR entries, growing the scratch stride and the pair
         arrays when they are too small. It reads two numbers back (the largest count and the total), so it
         runs outside a captured step (`search_on_device` is the captured form)."""
         n = query.shape[0]
@@ -435,7 +432,7 @@ class NeighborList:
 
     def search_on_device(self, query: wp.array, points: wp.array, *, ok: wp.array, overflow: wp.array, slot: int,
                          query_needed: wp.array | None = None, rebuild: bool = True) -> None:
-        """`search` on the grid `build_grid` made, with the current stride and pair capacity and no host
+        """`build` on the grid `build_grid` made, with the current stride and pair capacity and no host
         read (capturable): a list that does not fit sets ok[0] = 0 and overflow[slot] = 1
         (`neighbor_capacity_kernel`) instead of growing, and its entries are not written. With
         `query_needed` (int array) the grid query and the compaction run only while query_needed[0] != 0;

@@ -294,29 +294,26 @@ def once(operation, *args, **kwargs):
 def loop_while(condition: wp.array, body) -> None:
     """`wp.capture_while(condition, body)`; in a split capture with barriers before the body and after the loop,
     so that no thread rewrites the condition while another still reads it."""
-    if _split is None:
-        wp.capture_while(condition, body)
-        return
-
-    def fenced_body():
-        barrier()
-        body()
-
-    wp.capture_while(condition, fenced_body)
-    barrier()
+    _fenced(wp.capture_while, condition, body)
 
 
 def run_if(condition: wp.array, body) -> None:
     """`wp.capture_if(condition, body)`, fenced like `loop_while` in a split capture."""
+    _fenced(wp.capture_if, condition, body)
+
+
+def _fenced(capture, condition: wp.array, body) -> None:
+    """capture(condition, body) (`wp.capture_while` or `wp.capture_if`); in a split capture a barrier opens
+    the body and one follows the construct."""
     if _split is None:
-        wp.capture_if(condition, body)
+        capture(condition, body)
         return
 
     def fenced_body():
         barrier()
         body()
 
-    wp.capture_if(condition, fenced_body)
+    capture(condition, fenced_body)
     barrier()
 
 

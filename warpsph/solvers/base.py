@@ -132,16 +132,13 @@ class SolverBase:
 
     # --- shared passes -------------------------------------------------------------------------
     def update_neighbors(self, state) -> None:
-        """Build this step's CSR lists and the SPH context every pass reads."""
-        self.search_neighbors(state)
-
-    def search_neighbors(self, state) -> None:
-        """The eager neighbour build (`NeighborList.search`: sized on the host) and the SPH context."""
+        """Build this step's CSR lists eagerly (`NeighborList.build`: sized on the host) and the SPH context
+        every pass reads (`capture_search` is the captured form)."""
         m = self.model
-        self.fluid_neighbors.search(state.position, state.position)
+        self.fluid_neighbors.build(state.position, state.position)
         if not self._boundary_grid_built and not m.moving:
             self.boundary_neighbors.mark_reachable_cells(m.boundary_position)  # static walls only
-        self.boundary_neighbors.search(state.position, m.boundary_position, rebuild_grid=m.moving or not self._boundary_grid_built)
+        self.boundary_neighbors.build(state.position, m.boundary_position, rebuild_grid=m.moving or not self._boundary_grid_built)
         self._boundary_grid_built = True
         fields = {"kp": m.kernel, "mass": m.particle_mass, "rest_density": m.rest_density, "dimension": m.dimension,
                   "fluid_position": self.list_position, "boundary_position": m.boundary_position, "boundary_velocity": m.boundary_velocity,
@@ -254,7 +251,7 @@ class SolverBase:
         """One step without a graph: the neighbour search (unless reused), then `advance`."""
         if not self.reuse_lists:
             with self.timers.phase("neighbors"):
-                self.search_neighbors(state)
+                self.update_neighbors(state)
         self.advance(state)
 
     def build_grids(self, state) -> None:
@@ -277,14 +274,20 @@ class SolverBase:
     def capture_body(self, state) -> None:
         """The launches a graph records: the neighbour search at the current list sizes, then, unless a list
         overflowed (`search_ok`), `advance`."""
+        self.capture_search(state, self.search_needed)
+        run_if(self.search_ok, lambda: self.advance(state))
+
+    def capture_search(self, state, query_needed: wp.array) -> None:
+        """The captured neighbour build at the lists' current sizes (`NeighborList.search_on_device`, querying
+        while query_needed[0] != 0): search_ok <- 0 and the report's overflow slot <- 1 when a list does not
+        fit; the lists' positions copied (also when they are reused: they were built at these positions)."""
         m = self.model
         once(wp.launch, begin_step_kernel, dim=1, outputs=[self.search_ok, self.report], device=m.device)
-        self.copy_list_positions(state)  # (also in a step that reuses the lists: the positions are those they were built at)
+        self.copy_list_positions(state)
         self.fluid_neighbors.search_on_device(state.position, state.position, ok=self.search_ok, overflow=self.report,
-                                              slot=REPORT_OVERFLOW, query_needed=self.search_needed)
+                                              slot=REPORT_OVERFLOW, query_needed=query_needed)
         self.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=self.search_ok, overflow=self.report,
-                                                 slot=REPORT_OVERFLOW, query_needed=self.search_needed, rebuild=m.moving)
-        run_if(self.search_ok, lambda: self.advance(state))
+                                                 slot=REPORT_OVERFLOW, query_needed=query_needed, rebuild=m.moving)
 
     def _read_report(self, report=None) -> StepInfo:
         """StepInfo from `report` (read back now unless given; slots `common.REPORT_*`); in graph mode also
@@ -355,18 +358,13 @@ class FieldRefresh:
     # --- the StepGraph interface (solvers/graph.py) -------------------------------------------
     def eager_step(self, state) -> None:
         s = self.solver
-        s.search_neighbors(state)
+        s.update_neighbors(state)
         s.compute_density(state)
         self._curl(state)
 
     def capture_body(self, state) -> None:
-        s, m = self.solver, self.model
-        once(wp.launch, begin_step_kernel, dim=1, outputs=[s.search_ok, s.report], device=m.device)
-        s.copy_list_positions(state)
-        s.fluid_neighbors.search_on_device(state.position, state.position, ok=s.search_ok, overflow=s.report,
-                                           slot=REPORT_OVERFLOW, query_needed=self.always)
-        s.boundary_neighbors.search_on_device(state.position, m.boundary_position, ok=s.search_ok, overflow=s.report,
-                                              slot=REPORT_OVERFLOW, query_needed=self.always, rebuild=m.moving)
+        s = self.solver
+        s.capture_search(state, self.always)
         run_if(s.search_ok, lambda: (s.compute_density(state), self._curl(state)))
 
     def build_grids(self, state) -> None:

@@ -453,7 +453,7 @@ class SolverDFSPH(SolverBase):
         plain ones (the position mode's position solve, or density_gradient_correction = false): there they
         go into arrays of their own, as large as the lists' (reallocated only in an eager step)."""
         ctx = self.ctx
-        if not (self.position_correction or not self.options["density_gradient_correction"]):
+        if not self.position_correction and self.options["density_gradient_correction"]:
             self.corrected_fluid_grad = self.corrected_boundary_grad = None
             self.ctx_corrected = ctx
             return ctx
