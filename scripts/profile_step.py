@@ -84,8 +84,10 @@ def main() -> int:
     if s.name == "dfsph":
         from warpsph.solvers.dfsph import dfsph_corrected_gradient_factor_kernel, dfsph_density_factor_kernel
         from warpsph.sph import gradient_correction_kernel
-        rows.append(("DFSPH density and factor", lambda: launch_particles(dfsph_density_factor_kernel, n, [s.ctx, 0],
-                                                                          [st.density, s.factor, s.neighbor_count, s.excess_sum], device=m.device)))
+        plain = int(s._reads_plain_factor())
+        rows.append(("DFSPH density" + (" and factor" if plain else " (the corrected factor follows)"),
+                     lambda: launch_particles(dfsph_density_factor_kernel, n, [s.ctx, 0, plain],
+                                              [st.density, s.factor, s.neighbor_count, s.excess_sum], device=m.device)))
         if s.options["gradient_correction"]:
             out = s._corrected_context()
             rows.append(("gradient correction L_i", lambda: launch_particles(gradient_correction_kernel, n, [s.ctx, st.density], [s.correction],

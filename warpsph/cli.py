@@ -662,10 +662,11 @@ def cmd_scenes(args) -> int:
     return 0
 
 
-def _import_runtime() -> None:
+def _import_runtime(progress: bool) -> None:
     """Load Warp, USD and the simulation modules up front (inside `interrupts.held()`: pxr's module
-    set-up would catch a Ctrl-C raised in it) and start Warp quietly."""
-    import tqdm  # noqa: F401
+    set-up would catch a Ctrl-C raised in it), and tqdm when a progress bar will show, and start Warp quietly."""
+    if progress:
+        import tqdm  # noqa: F401
 
     import warp as wp
 
@@ -696,7 +697,7 @@ def _main(argv) -> int:
         except SystemExit as e:  # argparse: usage errors (2), --help (0)
             return int(e.code or 0)
         if args.command in ("run", "info", "surface", "preview", "wedge"):
-            _import_runtime()
+            _import_runtime(progress=not getattr(args, "quiet", False))
     try:
         return {"run": cmd_run, "info": cmd_info, "scenes": cmd_scenes, "surface": cmd_surface,
                 "preview": cmd_preview, "wedge": cmd_wedge}[args.command](args)

@@ -16,7 +16,6 @@ import os
 import re
 import sys
 from pathlib import Path
-from xml.etree import ElementTree
 
 import numpy as np
 
@@ -117,6 +116,8 @@ def vtp_bytes(points: np.ndarray, arrays: dict) -> bytes:
 def read_vtp(path) -> dict:
     """Read a `.vtp` written by `vtp_bytes`: {"points": (n, 3), "verts": (connectivity, offsets),
     "point_data": {name: array}} (xml.etree for the header, numpy for the appended blocks)."""
+    from xml.etree import ElementTree  # here, not at import: 50 ms of every run's start-up for a reader few runs use
+
     raw = Path(path).read_bytes()
     marker = raw.index(b'<AppendedData encoding="raw">')
     start = raw.index(b"_", marker) + 1

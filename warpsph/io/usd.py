@@ -32,7 +32,7 @@ import numpy as np
 # Crate files are read with pread, not memory-mapped: the writer reads back its own chunks (the merge at
 # close), and mapped pages stay in the process's resident memory (+1 frame of data a frame read).
 os.environ.setdefault("USDC_USE_PREAD", "1")
-from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdPhysics, Vt  # noqa: E402
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt  # noqa: E402
 
 from .usd_looks import _CONTAINER_OPACITY, _GREY, MATERIALS, bind_material, colormap, define_materials
 from .usd_publish import _Publishing, _seq, _silent_unlink, remove_stale_private_files
@@ -254,7 +254,7 @@ class UsdWriter(_Publishing):
         st.SetDefaultPrim(world.GetPrim())
         UsdGeom.SetStageUpAxis(st, UsdGeom.Tokens.y)
         UsdGeom.SetStageMetersPerUnit(st, 1.0)
-        UsdPhysics.SetStageKilogramsPerUnit(st, 1.0)
+        st.SetMetadata("kilogramsPerUnit", 1.0)  # UsdPhysics' stage metadata, without importing its Python module (20 ms)
         st.SetTimeCodesPerSecond(self.fps)
         st.SetFramesPerSecond(self.fps)
         st.SetStartTimeCode(0)

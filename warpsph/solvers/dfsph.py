@@ -94,34 +94,42 @@ def dfsph_factor(sum_grad: wp.vec3, sum_sq: float) -> float:
 
 
 @wp.kernel
-def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: int, density: wp.array(dtype=float), factor: wp.array(dtype=float),
-                                neighbor_count: wp.array(dtype=int), excess_sum: wp.array(dtype=float)):
-    """Density rho_i (as `density_kernel`), the DFSPH factor_i (module docstring) [kg^-2 m^8] and the
-    number of fluid + boundary neighbours, in one pass over the pairs; with accumulate_excess,
-    excess_sum += rho_i - rho0 [kg/m^3] (the small excess, not rho_i, keeps float32 sums accurate)."""
+def dfsph_density_factor_kernel(first: int, ctx: SPHContext, accumulate_excess: int, with_factor: int, density: wp.array(dtype=float),
+                                factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), excess_sum: wp.array(dtype=float)):
+    """Density rho_i (as `density_kernel`), with_factor != 0: the DFSPH factor_i of the plain gradients (module
+    docstring) [kg^-2 m^8], and the number of fluid + boundary neighbours, in one pass over the pairs; with
+    accumulate_excess, excess_sum += rho_i - rho0 [kg/m^3] (the small excess, not rho_i, keeps float32 sums accurate).
+    (Without the factor the pass reads W_ij only: a step whose solves all take the corrected gradients' factor.)"""
     i = first + wp.tid()
     rho = ctx.mass * cubic_w(0.0, ctx.kp)
     sum_grad = wp.vec3(0.0)
     sum_sq = float(0.0)
     n = ctx.fluid_offsets[i]
     n_end = ctx.fluid_offsets[i + 1]
-    while n < n_end:
-        rho += ctx.mass * ctx.fluid_w[n]
-        g = ctx.mass * ctx.fluid_grad[n]
-        sum_grad += g
-        sum_sq += wp.dot(g, g)
-        n += 1
+    if with_factor != 0:
+        while n < n_end:
+            rho += ctx.mass * ctx.fluid_w[n]
+            g = ctx.mass * ctx.fluid_grad[n]
+            sum_grad += g
+            sum_sq += wp.dot(g, g)
+            n += 1
+    else:
+        while n < n_end:
+            rho += ctx.mass * ctx.fluid_w[n]
+            n += 1
     n = ctx.boundary_offsets[i]
     n_end = ctx.boundary_offsets[i + 1]
     while n < n_end:
         b = ctx.boundary_indices[n]
         rho += ctx.boundary_psi[b] * ctx.boundary_w[n]
-        sum_grad += ctx.boundary_psi[b] * ctx.boundary_grad[n]
+        if with_factor != 0:
+            sum_grad += ctx.boundary_psi[b] * ctx.boundary_grad[n]
         n += 1
     density[i] = rho
     if accumulate_excess != 0:
         wp.atomic_add(excess_sum, 0, rho - ctx.rest_density)
-    factor[i] = dfsph_factor(sum_grad, sum_sq)
+    if with_factor != 0:
+        factor[i] = dfsph_factor(sum_grad, sum_sq)
     neighbor_count[i] = (ctx.fluid_offsets[i + 1] - ctx.fluid_offsets[i]) + (ctx.boundary_offsets[i + 1] - ctx.boundary_offsets[i])
 
 
@@ -476,14 +484,21 @@ class SolverDFSPH(SolverBase):
                 setattr(self.ctx_corrected, field, value)
         return self.ctx_corrected
 
+    def _reads_plain_factor(self) -> bool:
+        """Whether a solve of the step takes the plain gradients' factor (`self.factor`): every solve without
+        gradient_correction, the position mode's position solve, and the density solve with
+        density_gradient_correction = false; the others read `factor_corrected`."""
+        opt = self.options
+        return not opt["gradient_correction"] or self.position_correction or not opt["density_gradient_correction"]
+
     def advance(self, state) -> None:
         m, opt, t = self.model, self.options, self.timers
         n, dev = m.fluid_count, m.device
         with t.phase("pressure"):
             once(self.excess_sum.zero_)
-            launch_particles(dfsph_density_factor_kernel, n, [self.ctx, int(self.mean_reference)],
-                             [state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
             corrected = bool(opt["gradient_correction"])
+            launch_particles(dfsph_density_factor_kernel, n, [self.ctx, int(self.mean_reference), int(self._reads_plain_factor())],
+                             [state.density, self.factor, self.neighbor_count, self.excess_sum], device=dev, per_range=("excess_sum",))
             if corrected:
                 out = self._corrected_context()
                 launch_particles(gradient_correction_kernel, n, [self.ctx, state.density], [self.correction], device=dev)
