@@ -19,6 +19,9 @@ largest resident set of each child) and warpsph's after-import baseline (a proce
 warpsph, Warp and USD and initialises Warp), and appends its rows to results/benchmark.csv:
 
   python scripts/benchmark.py --peer --pairs 5
+
+Before the pairs it writes warpsph's Python bytecode cache (`compileall`), as a pip install or any first
+run does: where PYTHONDONTWRITEBYTECODE is set, every start would otherwise compile warpsph's modules anew.
 On the CPU, scenes of 1,000 fluid particles or more split their per-particle kernels over the cores,
 the captured step as one graph per thread (warpsph/parallel.py); WARPSPH_CPU_THREADS=1 times the serial code.
 """
@@ -96,10 +99,17 @@ def timed_child(cmd, cwd) -> tuple[float, float]:
     return wall, usage.ru_maxrss / 1024.0  # Linux: kilobytes
 
 
+def write_bytecode_cache() -> None:
+    """warpsph's __pycache__ written (as after a pip install or a first run), whatever PYTHONDONTWRITEBYTECODE says."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(ROOT / "warpsph")], env=env, check=True, stdout=subprocess.DEVNULL)
+
+
 def peer_pairs(pairs: int, cases, csv_path) -> int:
     """The whole-command comparison against SPlisHSPlasH (module docstring: --peer)."""
     if not PEER_SCRIPT.exists():
         raise SystemExit(f"benchmark: {PEER_SCRIPT}: the peer script is not there (it lives in the workspace's shared/peers)")
+    write_bytecode_cache()
     warpsph_cmd = [sys.executable, "-m", "warpsph", "run", "dam_break", "-q", "--overwrite"]
     rows = []
     with tempfile.TemporaryDirectory(prefix="warpsph-bench-") as work:
