@@ -58,6 +58,17 @@ def image_offset(image: int, period: wp.vec3) -> wp.vec3:
 
 
 @wp.func
+def keep_if(accept: bool, j: int, scratch: wp.array(dtype=int), row_start: int, c: int, stride: int) -> int:
+    """A candidate j appended without a branch: scratch[row_start + min(c, stride - 1)] = j always, and the
+    count c returned + 1 when accept (a rejected j is overwritten by the next candidate; past the stride
+    the count goes on and the last entry is scratch, the list being redone with a larger stride). About
+    one candidate in six is kept, at random: the branch it replaces mispredicted often enough to cost a
+    quarter of the query (measured 5.5 -> 4.1 ms at 8,000 particles, one thread)."""
+    scratch[row_start + wp.min(c, stride - 1)] = j
+    return c + wp.where(accept, 1, 0)
+
+
+@wp.func
 def gather_neighbors(grid: wp.uint64, y: wp.vec3, points: wp.array(dtype=wp.vec3), h: float, row: int, excluded: int, stride: int,
                      scratch: wp.array(dtype=int), c: int) -> int:
     """Append the points within h of y (a query point or its periodic image) to scratch row `row`
@@ -66,10 +77,7 @@ def gather_neighbors(grid: wp.uint64, y: wp.vec3, points: wp.array(dtype=wp.vec3
     h2 = h * h
     for j in wp.hash_grid_query(grid, y, h):
         d = y - points[j]
-        if wp.dot(d, d) < h2 and j != excluded:
-            if c < stride:
-                scratch[row * stride + c] = j
-            c += 1
+        c = keep_if(wp.dot(d, d) < h2 and j != excluded, j, scratch, row * stride, c, stride)
     return c
 
 
@@ -230,12 +238,8 @@ def cell_query_kernel(first: int, query: wp.array(dtype=wp.vec3), sorted_points:
             k_end = start[row + x1 + 1]
             while k < k_end:
                 d = x - sorted_points[k]
-                if wp.dot(d, d) < h2:
-                    j = ids[k]
-                    if j != excluded:
-                        if c < stride:
-                            scratch[i * stride + c] = j
-                        c += 1
+                j = ids[k]
+                c = keep_if(wp.dot(d, d) < h2 and j != excluded, j, scratch, i * stride, c, stride)
                 k += 1
             y += 1
         z += 1
