@@ -36,7 +36,7 @@ from warpsph.solvers.common import SOLVE_DENSITY_ITERATIONS  # noqa: E402
 
 TARGET = 1e-3  # m/s, issue 14
 STEPS = (1e-5, 1e-4, 1e-3, math.inf)  # s; inf: the adaptive CFL step
-REST_OPTIONS = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_relaxation_time=0.02",
+REST_OPTIONS = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_spring_time=0.02",
                 'solver.clamp="stiffness"', "solver.density_warm_start=1.0", "solver.min_iterations=10")  # as tests/test_rest.py (docs/validation.md "Resting tank")
 
 

@@ -164,3 +164,16 @@ def test_fixed_short_steps_do_not_make_velocity_of_order_error_over_dt():
     assert peak < 10.0 * max(before, 1e-2)
     _, published_peak = short_steps(["solver.density_relaxation_time=0"])
     assert published_peak > 3.0 * peak
+
+
+def test_position_mode_ignores_the_density_solve_options(taylor_green_run):
+    """The Taylor-Green vortex runs the position mode (a periodic box with tension): its position solve removes the
+    arrangement's error at the rate form's density_relaxation_time whatever density_relaxation and density_spring_time
+    say, and the velocity-mode options (plain density gradients, warm start fraction, clamp) do not reach it: 0.05 s at
+    24 x 24 with tests/test_rest.py's BAND_OPTIONS and REST_OPTIONS' spring give the defaults' velocities bit for bit."""
+    base = taylor_green_run(24, nu=0.01, speed=1.0, end_time=0.05, extra=TG_EXTRA).fluid_numpy()["velocity"]
+    for options in (('solver.density_relaxation="band"', "solver.density_gradient_correction=false", 'solver.clamp="stiffness"',
+                     "solver.density_warm_start=1.0"),
+                    ('solver.density_relaxation="spring"', "solver.density_spring_time=0.02")):
+        other = taylor_green_run(24, nu=0.01, speed=1.0, end_time=0.05, extra=TG_EXTRA + options).fluid_numpy()["velocity"]
+        np.testing.assert_array_equal(other, base)

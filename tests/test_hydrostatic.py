@@ -164,7 +164,7 @@ def test_dfsph_pressure_of_a_short_step(tank):
     _check_pressure_of_a_short_step(tank, ())
 
 
-SPRING = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_relaxation_time=0.02",
+SPRING = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_spring_time=0.02",
           'solver.clamp="stiffness"', "solver.density_warm_start=1.0", "solver.min_iterations=10")  # tests/test_rest.py REST_OPTIONS
 
 

@@ -89,23 +89,30 @@ def test_settled_tank_stays_at_rest(tank_at_rest, dt):
     assert peak <= tolerance, f"max |v| {peak:.2e} m/s > {tolerance:.2e} m/s"
 
 
-REST_OPTIONS = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_relaxation_time=0.02",
+REST_OPTIONS = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_spring_time=0.02",
                 'solver.clamp="stiffness"', "solver.density_warm_start=1.0", "solver.min_iterations=10")
 """The DFSPH options that keep a resting tank at rest (docs/validation.md "Resting tank", docs/methods.md "Resting fluid"):
 the density solve on the plain gradients of the density sum it constrains, its arrangement error as a restoring
-stiffness (rho_i - rho0) factor_i / T^2 that does not depend on dt (T = 20 ms, 4x this scene's dt_max), and its
+stiffness (rho_i - rho0) factor_i / T_s^2 that does not depend on dt (T_s = 20 ms, 4x this scene's dt_max), and its
 pressure carried whole from step to step with the stiffness, not the residual, clamped at 0, and at least 10
 Jacobi iterations (with 2 a tank at r = 0.0125 keeps 3e-3 m/s)."""
 
+BAND_OPTIONS = ("solver.density_gradient_correction=false", 'solver.density_relaxation="band"', 'solver.clamp="stiffness"',
+                "solver.density_warm_start=1.0")
+"""As REST_OPTIONS with density_relaxation = "band" (the spring, T_s = 20 ms, within the tolerance band |rho_i - rho0| <=
+eta rho0, the rate form beyond it: the lid-driven cavity keeps the rate form's density error) and min_iterations 2 (enough
+at r = 0.025; r = 0.0125 needs 10)."""
 
-def test_rest_options_keep_a_settled_tank_at_rest_at_every_dt(device):
-    """scenes/hydrostatic_2d.toml at r = 0.025 m with REST_OPTIONS, settled 12 s at the CFL step (5 ms), then
-    40 steps at each of dt = 1e-5, 1e-4, 1e-3 s and the CFL step, one after the other (each change of dt is a
+
+@pytest.mark.parametrize("options", [REST_OPTIONS, BAND_OPTIONS], ids=["spring", "band"])
+def test_rest_options_keep_a_settled_tank_at_rest_at_every_dt(device, options):
+    """scenes/hydrostatic_2d.toml at r = 0.025 m with REST_OPTIONS or BAND_OPTIONS, settled 12 s at the CFL step (5 ms),
+    then 40 steps at each of dt = 1e-5, 1e-4, 1e-3 s and the CFL step, one after the other (each change of dt is a
     disturbance): max |v| <= rest_tolerance(sim, dt, r) = min(1e-3 m/s, eta 2r / max(dt, T)) at every dt
-    (measured: 1.3e-5 .. 4.6e-5 m/s; with the defaults 0.06 .. 0.33 m/s)."""
+    (measured: spring 1.3e-5 .. 2.4e-5 m/s, band 9.8e-6 .. 1.2e-5 m/s; with the defaults 0.06 .. 0.33 m/s)."""
     r = 0.025
     scene = load_scene(warpsph.cli.shipped_scenes()["hydrostatic_2d"],
-                       overrides=[f"simulation.particle_radius={r}", "simulation.end_time=20", *REST_OPTIONS])
+                       overrides=[f"simulation.particle_radius={r}", "simulation.end_time=20", *options])
     sim = Simulation(scene, device=device)
     while sim.time < 12.0:
         sim.step()

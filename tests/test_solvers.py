@@ -75,3 +75,17 @@ def test_tension_without_relaxation_uses_the_stable_default():
     assert summary.max_density_error < 0.01
     with pytest.raises(warpsph.SimulationError, match="blew up"):
         warpsph.Simulation(warpsph.load_scene(path, overrides=base + ["solver.relaxation=1.0"])).run()
+
+
+def test_band_relaxation_keeps_the_cavity_density_error():
+    """density_relaxation = "band" (the spring, T_s = 20 ms, only within the tolerance band |rho_i - rho0| <= eta rho0;
+    the rate form for the excess beyond it) with the other options of tests/test_rest.py BAND_OPTIONS: the lid-driven
+    cavity of the test above (r = 0.02, 0.1 s, tension) keeps its max density error below 1 % (measured 0.41 %; the
+    defaults 0.58 %, the spring everywhere 3.5 %)."""
+    from warpsph.cli import shipped_scenes
+
+    path = shipped_scenes()["lid_driven_cavity_2d"]
+    scene = warpsph.load_scene(path, overrides=["simulation.particle_radius=0.02", "simulation.end_time=0.1", "solver.tension=true",
+                                                "solver.density_gradient_correction=false", 'solver.density_relaxation="band"',
+                                                'solver.clamp="stiffness"', "solver.density_warm_start=1.0"])
+    assert warpsph.Simulation(scene).run().max_density_error < 0.01

@@ -40,6 +40,7 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: ha
 
 SURFACE_DENSITY = 0.95  # position mode without tension: particles below this fraction of rho0 (a cut support) are clamped
 TENSION_RELAXATION = 0.5  # default Jacobi relaxation with tension = true
+RELAXATION_MODES = {"rate": 1, "spring": 2, "band": 3}  # density_relaxation -> the residual kernel's relaxation_mode
 
 PARAMETERS = (
     Param("max_density_error", "float", 0.0005, 1e-6, 0.1, "1", "mean density error tolerance, fraction of rest density (0.0005 = 0.05 %)", low_open=True),
@@ -57,14 +58,21 @@ PARAMETERS = (
               "on the density rate alone: no velocity of order error / dt, no energy made); \"auto\": position in a fully "
               "periodic box without walls (tension), velocity elsewhere (walls and gravity need the density feedback in the velocity)"),
     Param("density_relaxation_time", "float", 0.001, 0.0, 1.0, "s",
-          "steps shorter than this remove the density error of the particle arrangement over this time, not within the step "
-          "(the velocity that removes it is bounded by error * h / time instead of growing like 1 / dt); 0: always within the step"),
-    Param("density_relaxation", "str", "rate", choices=("rate", "spring"),
-          doc="how a step shorter than density_relaxation_time T weighs the arrangement's density error in the density solve: "
-              "\"rate\": (dt / T) (rho - rho0), removed at the rate error / T; \"spring\": (dt / T)^2 (rho - rho0), a restoring "
-              "pressure (rho - rho0) / T^2 that does not depend on dt, and the solve's error measured as (T / dt)^2 |residual|, so "
-              "its stiffness and iterations are those of any other dt (measured: a settled tank then rests at every dt from 1e-5 s "
-              "to the CFL step with T above the CFL step)"),
+          "T_r: steps shorter than this remove the density error of the particle arrangement over this time, not within the step "
+          "(the velocity that removes it is bounded by error * h / time instead of growing like 1 / dt); 0: always within the step. "
+          "The rate of density_relaxation \"rate\", of the excess beyond the band of \"band\", and of the position solve"),
+    Param("density_spring_time", "float", 0.02, 0.0, 1.0, "s",
+          "T_s: the spring's time (density_relaxation \"spring\", and \"band\" within its band): the arrangement's density error "
+          "rho - rho0 enters the density solve as (dt / T_s)^2 (rho - rho0), a restoring stiffness (rho - rho0) factor / T_s^2 that does "
+          "not depend on dt; it must exceed the largest step (measured: 4 dt_max settles a tank cleanly, 2 dt_max does not)"),
+    Param("density_relaxation", "str", "rate", choices=("rate", "spring", "band"),
+          doc="how the density solve weighs the arrangement's density error e = rho - rho0: \"rate\": min(1, dt / T_r) e, removed "
+              "at the rate e / T_r; \"spring\": (dt / T_s)^2 e, a restoring pressure e / T_s^2 that does not depend on dt, and the "
+              "solve's error measured as (T_s / dt)^2 |residual|, so its stiffness and iterations are those of any other dt; \"band\": "
+              "the spring for the part of e within the tolerance band |e| <= max_density_error rho0 and the rate form for the "
+              "excess beyond it (without tension only compression is an excess), the stopping test the spring's within the band and "
+              "the rate form's beyond it (measured: a settled tank rests at every dt from 1e-5 s to the CFL step with either, and the "
+              "band keeps the lid-driven cavity's density error at that of the rate form)"),
     Param("gradient_correction", "bool", True,
           doc="the solves use kernel-gradient-corrected pair gradients (L_i + L_j) / 2 gradW_ij (exact divergence of linear "
               "fields on strained particle sets, pair forces still equal and opposite); false: plain gradW_ij"),
@@ -161,18 +169,21 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
                           factor: wp.array(dtype=float), neighbor_count: wp.array(dtype=int), dt_array: wp.array(dtype=wp.float64), divergence: int,
                           min_neighbors: int, warm: int, slot: int, warm_scales: wp.array(dtype=wp.float64), tension: int, relaxation: float,
                           mean_reference: int, count: int, excess_sum: wp.array(dtype=float), signed_above: float, relaxation_time: float,
-                          relaxation_power: int, projected: int,
+                          relaxation_mode: int, spring_time: float, band: float, projected: int,
                           kappa_step: wp.array(dtype=float), kappa: wp.array(dtype=float),
                           error_sum: wp.array(dtype=float)):
     """Residual of one solve (compression only) and the stiffness increment that removes it.
 
     divergence = 1: residual dt D rho/Dt (0 for particles with fewer than min_neighbors neighbours);
-    divergence = 0: residual rho_i + dt D rho/Dt - rho0 (for dt < relaxation_time T: (dt / T)^p (rho_i - rho0)
-    + dt D rho/Dt, a Baumgarte-style constraint stabilisation, p = relaxation_power: 1 removes the error at the
-    rate error / T; 2 makes it a restoring stiffness (rho_i - rho0) factor_i / T^2 independent of dt, and then
-    the error the stopping test sums is (T / dt)^2 |residual|, so the solve is the same at every dt < T);
-    divergence = 2 (the position solve): residual rho_i + dt D_w rho - rho0 with v = w, the displacement
-    rate, and the boundary particles at rest (`sph.displacement_density_rate`).
+    divergence = 0: residual s(e) + dt D rho/Dt, s a Baumgarte-style constraint stabilisation of the arrangement's
+    error e = rho_i - rho0, by relaxation_mode: 1 (rate) s = min(1, dt / T_r) e, T_r = relaxation_time (e itself for
+    dt >= T_r: the published rule), the error removed at the rate e / T_r; 2 (spring) s = a e with a = min(1, dt / T_s)^2,
+    T_s = spring_time, a restoring stiffness e factor_i / T_s^2 independent of dt, and the error the stopping test sums is
+    |residual| / a, so the solve is the same at every dt < T_s; 3 (band) s = a e_in + min(1, dt / T_r) (e - e_in) with
+    e_in = e clamped to the band [-band, band] (without tension to (-inf, band]: only compression is an excess), the
+    stopping test's weight 1 / a within |e| <= band and the rate form's (compression only without tension) beyond it;
+    divergence = 2 (the position solve): residual min(1, dt / T_r) e + dt D_w rho with v = w, the displacement
+    rate (the rate form whatever relaxation_mode), and the boundary particles at rest (`sph.displacement_density_rate`).
     Without tension only compression counts (residual clamped at 0: free surfaces), except for particles
     with rho_i >= signed_above (a full support; the position mode's velocity and position solves); with
     projected != 0 (clamp = "stiffness") the residual stays signed and the step's stiffness kappa_i + k is
@@ -205,7 +216,8 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         rate = density_rate(ctx, i, x, v)
     k = float(0.0)
     err = float(0.0)
-    error_scale = float(1.0)  # the stopping test's weight of |err| (relaxation_power 2)
+    error_scale = float(1.0)  # the stopping test's weight of |err| (the spring's (T_s / dt)^2)
+    beyond = int(0)  # band: the arrangement's error lies beyond the band
     if divergence == 1:
         if neighbor_count[i] >= min_neighbors:
             err = rate
@@ -217,14 +229,28 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
             for s in range(0, excess_sum.shape[0], SLOT_STRIDE_CONST):  # one slot per particle range
                 excess += excess_sum[s]
             reference = ctx.rest_density + excess / float(count)
-        if dt >= relaxation_time:
-            err = density[i] + dt * rate - reference
-        else:  # the arrangement's error is removed over relaxation_time, not within one short step
-            ratio = dt / relaxation_time
-            if relaxation_power == 2 and divergence == 0:  # (the position solve's displacement keeps the rate)
-                ratio = ratio * ratio
-                error_scale = 1.0 / ratio
-            err = ratio * (density[i] - reference) + dt * rate
+        e = density[i] - reference
+        rate_ratio = wp.min(1.0, dt / wp.max(relaxation_time, 1.0e-30))  # rate form: the error removed at the rate e / T_r
+        if divergence == 2 or relaxation_mode == 1:  # (the position solve's displacement keeps the rate)
+            if dt >= relaxation_time:
+                err = density[i] + dt * rate - reference
+            else:
+                err = rate_ratio * e + dt * rate
+        else:
+            spring_ratio = wp.min(1.0, dt / wp.max(spring_time, 1.0e-30))
+            spring_ratio = spring_ratio * spring_ratio
+            if relaxation_mode == 2:  # spring: the restoring stiffness e factor_i / T_s^2, whatever dt
+                err = spring_ratio * e + dt * rate
+                error_scale = 1.0 / spring_ratio
+            else:  # band: the spring inside the tolerance band, the rate form for the excess beyond it
+                inside = wp.clamp(e, -band, band)
+                if tension == 0:  # only compression is an error beyond the band (a free surface's cut support is none)
+                    inside = wp.min(e, band)
+                err = spring_ratio * inside + rate_ratio * (e - inside) + dt * rate
+                if wp.abs(e) <= band:  # the stopping test: the spring's, within the band
+                    error_scale = 1.0 / spring_ratio
+                else:
+                    beyond = 1
     clamp = tension == 0 and density[i] < signed_above
     if clamp and projected == 0:
         err = wp.max(err, 0.0)
@@ -238,6 +264,8 @@ def dfsph_residual_kernel(first: int, ctx: SPHContext, x: wp.array(dtype=wp.vec3
         if clamp and projected != 0 and k < -kappa[i]:  # the step's stiffness stays >= 0; the rest of the residual is an expansion
             k = -kappa[i]
             err = 0.0
+        if clamp and beyond != 0:  # beyond the band the published test: compression only
+            err = wp.max(err, 0.0)
         wp.atomic_add(error_sum, 0, error_scale * wp.abs(err) / ctx.rest_density)
     kappa_step[i] = k
 
@@ -400,7 +428,9 @@ class SolverDFSPH(SolverBase):
                                    self.dt_array, int(divergence), self.min_neighbors, int(warm), int(slot), self.warm_scales,
                                    int(self.options["tension"]), float(self.options["relaxation"]), int(self.mean_reference),
                                    m.fluid_count, self.excess_sum, signed_above, float(opt["density_relaxation_time"]),
-                                   2 if opt["density_relaxation"] == "spring" else 1, int(opt["clamp"] == "stiffness")],
+                                   RELAXATION_MODES[opt["density_relaxation"]], float(opt["density_spring_time"]),
+                                   float(opt["max_density_error"]) * m.rest_density,
+                                   int(opt["clamp"] == "stiffness")],
                                   [self.kappa_step, kappa, self.error_sum], device=m.device, per_range=("error_sum",))
         correct = ParticleLaunch(dfsph_correct_kernel, m.fluid_count, [ctx, state.position, self.kappa_step, self.dt_array],
                                  [velocity, kappa], device=m.device)
@@ -506,7 +536,7 @@ class SolverDFSPH(SolverBase):
                             min_iterations=opt["min_iterations"], slot=2, velocity=self.displacement_rate)
             else:
                 self._solve(state, state.kappa, divergence=0, tolerance=opt["max_density_error"], warm=opt["density_warm_start"],
-                            warm_power=0 if opt["density_relaxation"] == "spring" else 2,
+                            warm_power=0 if opt["density_relaxation"] != "rate" else 2,
                             min_iterations=opt["min_iterations"], corrected=corrected and bool(opt["density_gradient_correction"]))
             once(wp.launch, pressure_from_kappa_kernel, dim=n, inputs=[state.kappa, state.kappa_divergence, state.density], outputs=[state.pressure], device=dev)
         with t.phase("integrate"):
