@@ -15,6 +15,7 @@ rest state of the discrete equations, so any speed there is the solver's own.
   python scripts/validate_rest.py --radius 0.02 --window 0.2
   python scripts/validate_rest.py --set solver.warm_start=false
   python scripts/validate_rest.py --radius 0.025 --settle 12 --max-steps 2000 --rest-options   (the options that keep it at rest)
+  python scripts/validate_rest.py --radius 0.025 --settle 12 --max-steps 2000 --band-options   (the same with the band relaxation)
   python scripts/validate_rest.py --history 20 --radius 0.025    (max |v| and RMS |v| per 0.5 s at the CFL step, then stop)
 """
 from __future__ import annotations
@@ -38,6 +39,8 @@ TARGET = 1e-3  # m/s, issue 14
 STEPS = (1e-5, 1e-4, 1e-3, math.inf)  # s; inf: the adaptive CFL step
 REST_OPTIONS = ("solver.density_gradient_correction=false", 'solver.density_relaxation="spring"', "solver.density_spring_time=0.02",
                 'solver.clamp="stiffness"', "solver.density_warm_start=1.0", "solver.min_iterations=10")  # as tests/test_rest.py (docs/validation.md "Resting tank")
+BAND_OPTIONS = ("solver.density_gradient_correction=false", 'solver.density_relaxation="band"', 'solver.clamp="stiffness"',
+                "solver.density_warm_start=1.0")  # as tests/test_rest.py: the spring within the tolerance band only
 
 
 def build(radius: float, overrides: list[str], device: str | None) -> "warpsph.Simulation":
@@ -111,11 +114,14 @@ def main() -> int:
     ap.add_argument("--max-steps", type=int, default=5000, help="at most this many steps per window")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override (repeatable)")
     ap.add_argument("--rest-options", action="store_true", help="add REST_OPTIONS (the DFSPH options that keep the tank at rest)")
+    ap.add_argument("--band-options", action="store_true", help="add BAND_OPTIONS (as REST_OPTIONS with the spring only within the tolerance band, 2 iterations)")
     ap.add_argument("--history", type=float, metavar="T", help="only print max |v| and RMS |v| per 0.5 s at the CFL step up to T [s]")
     ap.add_argument("--device", default=None)
     args = ap.parse_args()
     if args.rest_options:
         args.set = [*REST_OPTIONS, *args.set]
+    if args.band_options:
+        args.set = [*BAND_OPTIONS, *args.set]
     if args.history:
         return history(build(args.radius, args.set, args.device), args.history)
 

@@ -3,13 +3,15 @@
 The DFSPH step must reproduce that state: after gravity's kick g dt, the density solve's pressure has to
 cancel it exactly enough that no particle moves. The tolerance tied to the step and the spacing: a density
 solve stopped at its mean tolerance eta (solver.max_density_error) leaves a density error eta rho0, which the
-next step removes by moving particles about eta 2r within max(dt, T) (T = solver.density_relaxation_time), so
+next steps remove by moving particles about eta 2r within max(dt, T), T the time over which the solve removes
+the arrangement's error (solver.density_relaxation_time T_r with density_relaxation = "rate",
+solver.density_spring_time T_s with "spring" and "band"), so
 
     max |v| <= min(1e-3 m/s, eta 2r / max(dt, T))
 
-(1e-3 m/s: the issue's target; at r = 0.025 m and the default eta = 0.0005, T = 1 ms the second bound is
-0.025 m/s for dt <= 1 ms, so the target decides). scripts/validate_rest.py prints the full figures (dt 1e-5 s
-to CFL).
+(1e-3 m/s: the issue's target; at r = 0.025 m and the default eta = 0.0005 the second bound is 0.025 m/s for
+dt <= T_r = 1 ms and 1.25e-3 m/s for T_s = 20 ms, so the target decides). scripts/validate_rest.py prints the
+full figures (dt 1e-5 s to CFL).
 """
 from pathlib import Path
 
@@ -27,8 +29,9 @@ TARGET = 1e-3  # m/s, issue 14
 def rest_tolerance(sim, dt: float, r: float) -> float:
     """The largest speed a resting fluid may show at step dt [s] and particle radius r [m] (module docstring),
     with eta and T from sim's solver options."""
-    eta, relaxation_time = sim.solver.options["max_density_error"], sim.solver.options["density_relaxation_time"]
-    return min(TARGET, eta * 2.0 * r / max(dt, relaxation_time))
+    options = sim.solver.options
+    time = options["density_relaxation_time"] if options["density_relaxation"] == "rate" else options["density_spring_time"]
+    return min(TARGET, options["max_density_error"] * 2.0 * r / max(dt, time))
 
 
 def max_speed(sim) -> float:
@@ -75,7 +78,9 @@ def test_particle_mass_rules(device):
 
 @pytest.mark.xfail(strict=True, reason="open (issue 14) with the default DFSPH options: a settled tank keeps a residual motion "
                    "at every dt (here 0.35 m/s at dt = 1e-4 s and 0.17 m/s at 1e-3 s; scripts/validate_rest.py, docs/validation.md "
-                   "'Resting tank'); REST_OPTIONS below keep it at rest, but they are not the defaults (the cavity's density error)")
+                   "'Resting tank'); REST_OPTIONS and BAND_OPTIONS below keep it at rest, but they are not the defaults (with plain "
+                   "density gradients the floor pressure is +2.7 % of rho g H; the band's stopping test costs the dam break 10 "
+                   "density iterations a step against 3.4)")
 @pytest.mark.parametrize("dt", [1e-4, 1e-3])
 def test_settled_tank_stays_at_rest(tank_at_rest, dt):
     """scenes/hydrostatic_2d.toml at r = 0.025 (200 particles), settled 1 s at the adaptive step, then
