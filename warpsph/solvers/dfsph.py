@@ -24,8 +24,10 @@ A resting tank (issue 14; docs/methods.md "Resting fluid"): with the defaults a 
 ~0.05 m/s. Options that keep it at rest: density_gradient_correction = false (the velocity-mode density solve
 on plain gradW_ij, the gradient of the density sum it constrains, so its stiffness is a Lagrange multiplier),
 clamp = "stiffness" (a projected Jacobi: a warm start's excess can be taken back) or density_warm_start = 0,
-and density_relaxation = "spring" with density_relaxation_time above the step (the arrangement's density
-error as a stiffness (rho_i - rho0) factor_i / T^2, the same at every dt). The defaults are unchanged.
+and density_relaxation = "spring" with density_spring_time T_s above the step (the arrangement's density
+error as a stiffness (rho_i - rho0) factor_i / T_s^2, the same at every dt), or "band" (that spring only within
+the tolerance band |rho_i - rho0| <= eta rho0, the rate form for the compression beyond it). The defaults are
+unchanged (the floor pressure with plain gradients, the band's iterations in moving fluid: docs/validation.md).
 """
 from __future__ import annotations
 
