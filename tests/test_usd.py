@@ -387,3 +387,30 @@ def test_long_output_is_linear_and_compact(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["compact.usdc", "long.usdc"]
     got = read_frames(path)
     assert got["frames"] == 2400 and got["times"] == list(range(2400))
+
+
+@pytest.mark.parametrize("kernel_copy", ["native", "unsupported", "absent"])
+def test_mirror_copy_range_copies_exactly_the_range(tmp_path, monkeypatch, kernel_copy):
+    """usd_publish._copy_range(src, dst, start, stop) leaves dst = its old bytes outside [start, stop) and
+    src's bytes inside, whether os.copy_file_range copies in the kernel, refuses (EXDEV: the buffered
+    copy takes over) or does not exist."""
+    import errno
+
+    from warpsph.io import usd_publish
+
+    rng = np.random.default_rng(3)
+    data = rng.integers(0, 256, 3 * usd_publish._COPY_CHUNK // 2 + 17, dtype=np.uint8).tobytes()
+    old = bytes(len(data))
+    (tmp_path / "src").write_bytes(data)
+    (tmp_path / "dst").write_bytes(old)
+    if kernel_copy == "unsupported":
+        def refuse(*args):
+            raise OSError(errno.EXDEV, "cross-device")
+        monkeypatch.setattr(usd_publish.os, "copy_file_range", refuse, raising=False)
+    elif kernel_copy == "absent":
+        monkeypatch.delattr(usd_publish.os, "copy_file_range", raising=False)
+    start, stop = 1000, len(data) - 5
+    with open(tmp_path / "src", "rb") as src, open(tmp_path / "dst", "r+b") as dst:
+        usd_publish._copy_range(src, dst, start, stop)
+    out = (tmp_path / "dst").read_bytes()
+    assert out == old[:start] + data[start:stop] + old[stop:]

@@ -150,6 +150,24 @@ def _crate_min_section_start(path):
 
 
 def _copy_range(src, dst, start, stop):
+    """Bytes [start, stop) of the open binary file src to the same offsets of dst: inside the kernel
+    (`os.copy_file_range`, no round trip through Python's buffers: at 64,000 particles a frame's publish
+    copies about 3 MB) where the platform and file system allow it, else through a buffer."""
+    copy = getattr(os, "copy_file_range", None)
+    if copy is not None and stop > start:
+        dst.flush()
+        offset = start
+        try:
+            while offset < stop:
+                n = copy(src.fileno(), dst.fileno(), stop - offset, offset, offset)
+                if n == 0:
+                    raise OSError("short read while mirroring the USD working file")
+                offset += n
+            return
+        except OSError as e:
+            if e.errno not in (errno.EXDEV, errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP, errno.EBADF):
+                raise
+            start = offset  # not supported here: the rest through a buffer
     src.seek(start)
     dst.seek(start)
     remaining = stop - start
