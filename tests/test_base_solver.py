@@ -47,23 +47,43 @@ def test_inviscid_taylor_green_keeps_its_energy(taylor_green_run):
     assert energy.max() < 1.0 + 1e-3  # no energy is made
 
 
-@pytest.mark.parametrize("method", ["none", "micropolar"])
+@pytest.mark.parametrize("method", ["none", "micropolar", "confinement"])
 def test_linear_momentum_is_conserved_in_a_periodic_box(taylor_green_run, method):
-    """sum_i m v_i is conserved when every pair's forces are equal and opposite: the pressure solves
-    (pair-symmetric corrected gradients), the standard viscosity and XSPH (pair volume 2 m / (rho_i + rho_j)),
-    the micropolar coupling (antisymmetric curl). |dP| / (M U) <= 1e-7 over 1 s with viscosity, XSPH and the
-    vorticity method on (float32 round-off). Vorticity confinement is left out on purpose: its force
-    epsilon (N_i x omega_i) acts on each particle alone (the published method), so it has no partner force."""
+    """sum_i m v_i is conserved when the forces are internal: the pressure solves (pair-symmetric corrected
+    gradients), the standard viscosity and XSPH (pair volume 2 m / (rho_i + rho_j)), the micropolar
+    coupling (antisymmetric curl), every pair's forces equal and opposite; vorticity confinement with its
+    fluid mean taken back (conserve_momentum, the default). |dP| / (M U) <= 1e-7 over 2 s with viscosity,
+    XSPH and the vorticity method on (float32 round-off; measured 9e-9 .. 2.6e-8)."""
     extra = ["fluid.xsph=0.02"]
     if method == "micropolar":
         extra += ['fluid.vorticity="micropolar"', "fluid.micropolar.transfer_coefficient=0.002",
                   "fluid.micropolar.inverse_microinertia=0.5", "fluid.micropolar.angular_xsph=0.05"]
-    sim = taylor_green_run(20, nu=0.01, speed=1.0, end_time=1.0, extra=extra, fps=10.0)
+    if method == "confinement":
+        extra += ['fluid.vorticity="confinement"', "fluid.confinement.epsilon=0.1"]
+    sim = taylor_green_run(20, nu=0.01, speed=1.0, end_time=2.0, extra=extra, fps=10.0)
     d = sim.frame_diagnostics
     total_mass = sim.model.particle_mass * sim.model.fluid_count
     p0 = d[0]["linear_momentum"]
     drift = max(np.linalg.norm(row["linear_momentum"] - p0) for row in d) / (total_mass * 1.0)
     assert drift <= 1e-7, drift
+
+
+def test_published_confinement_pushes_the_fluid_as_a_whole(taylor_green_run):
+    """The control of the test above: the published confinement force epsilon (N_i x omega_i) acts on each
+    particle alone (conserve_momentum = false), so the same box drifts, |dP| / (M U) > 1e-5 over 2 s
+    (measured 4.1e-4); the momentum-conserving form only takes back the mean, so the flow's energy differs from
+    the published form's by less than 1 % (measured 0.25 %)."""
+    runs = {}
+    for conserve in ("true", "false"):
+        extra = ["fluid.xsph=0.02", 'fluid.vorticity="confinement"', "fluid.confinement.epsilon=0.1",
+                 f"fluid.confinement.conserve_momentum={conserve}"]
+        runs[conserve] = taylor_green_run(20, nu=0.01, speed=1.0, end_time=2.0, extra=extra, fps=10.0)
+    sim = runs["false"]
+    d = sim.frame_diagnostics
+    drift = max(np.linalg.norm(row["linear_momentum"] - d[0]["linear_momentum"]) for row in d) / (sim.model.particle_mass * sim.model.fluid_count)
+    assert drift > 1e-5, drift
+    e = {k: np.array([row["kinetic_energy"] for row in s.frame_diagnostics]) for k, s in runs.items()}
+    assert np.abs(e["true"] / e["false"] - 1.0).max() < 0.01
 
 
 def test_uniform_flow_along_a_free_slip_wall_has_no_curl(channel_with_floor):

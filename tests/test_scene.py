@@ -411,7 +411,7 @@ def test_minimal_2d(tmp_path):
 def test_other_method_table_is_validated_and_kept(tmp_path):
     s = load(tmp_path, DAMBREAK + "\n[fluid.confinement]\nepsilon = 0.5\n")
     assert s.fluid.vorticity == "none"
-    assert s.fluid.method_tables == {"confinement": {"epsilon": 0.5, "threshold": 1e-6}}
+    assert s.fluid.method_tables == {"confinement": {"epsilon": 0.5, "threshold": 1e-6, "conserve_momentum": True}}
     expect_error(tmp_path, DAMBREAK + "\n[fluid.confinement]\nepsilom = 0.5\n", "fluid.confinement.epsilom",
                  "did you mean 'epsilon'?")
 

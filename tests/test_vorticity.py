@@ -432,7 +432,7 @@ def test_confinement_parameters_are_validated_and_defaulted():
     d = base_scene_dict()
     d["fluid"]["vorticity"] = "confinement"
     sc = warpsph.parse_scene(d)
-    assert sc.fluid.vorticity_options == {"epsilon": 0.1, "threshold": 1e-6}
+    assert sc.fluid.vorticity_options == {"epsilon": 0.1, "threshold": 1e-6, "conserve_momentum": True}
     d["fluid"]["confinement"] = {"epsilon": -1.0}
     with pytest.raises(SceneError, match="epsilon"):
         warpsph.parse_scene(d)

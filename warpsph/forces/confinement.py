@@ -6,7 +6,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..params import Param
-from ..parallel import launch_particles
+from ..parallel import SLOT_STRIDE_CONST, launch_particles, once, reduction_array
 from ..sph import SPHContext, cubic_grad, curl_velocity, fluid_offset
 from .base import ForcePlugin
 
@@ -42,25 +42,48 @@ def vorticity_location(ctx: SPHContext, i: int, omega_norm: wp.array(dtype=float
     return eta
 
 
-@wp.kernel
-def confinement_force_kernel(first: int, ctx: SPHContext, density: wp.array(dtype=float), omega: wp.array(dtype=wp.vec3),
-                             omega_norm: wp.array(dtype=float), epsilon: float, threshold: float, relative_threshold: float,
-                             accel: wp.array(dtype=wp.vec3)):
-    """N_i = eta_i / |eta_i| (0 where |eta_i| <= threshold + relative_threshold |omega_i| / h);
-    a_i += epsilon (N_i x omega_i)."""
-    i = first + wp.tid()
+@wp.func
+def confinement_acceleration(ctx: SPHContext, i: int, density: wp.array(dtype=float), omega: wp.array(dtype=wp.vec3),
+                             omega_norm: wp.array(dtype=float), epsilon: float, threshold: float, relative_threshold: float) -> wp.vec3:
+    """epsilon (N_i x omega_i) [m/s^2], N_i = eta_i / |eta_i| (0 where |eta_i| <= threshold + relative_threshold |omega_i| / h)."""
     eta = vorticity_location(ctx, i, omega_norm, density)
     length = wp.length(eta)
     limit = threshold + relative_threshold * omega_norm[i] / ctx.kp.h
+    a = wp.vec3(0.0)
     if length > limit and length > 0.0:
-        accel[i] = accel[i] + epsilon * wp.cross(eta / length, omega[i])
+        a = epsilon * wp.cross(eta / length, omega[i])
+    return a
+
+
+@wp.kernel
+def confinement_force_kernel(first: int, ctx: SPHContext, density: wp.array(dtype=float), omega: wp.array(dtype=wp.vec3),
+                             omega_norm: wp.array(dtype=float), epsilon: float, threshold: float, relative_threshold: float,
+                             accel: wp.array(dtype=wp.vec3), force_sum: wp.array(dtype=wp.vec3)):
+    """a_i += epsilon (N_i x omega_i) (`confinement_acceleration`), also summed into force_sum[0] (this
+    range's reduction slot)."""
+    i = first + wp.tid()
+    a = confinement_acceleration(ctx, i, density, omega, omega_norm, epsilon, threshold, relative_threshold)
+    accel[i] = accel[i] + a
+    wp.atomic_add(force_sum, 0, a)
+
+
+@wp.kernel
+def remove_mean_kernel(first: int, force_sum: wp.array(dtype=wp.vec3), count: int, accel: wp.array(dtype=wp.vec3)):
+    """a_i -= (sum of the slots of force_sum) / count [m/s^2]: the mean of an acceleration applied to every
+    fluid particle (one mass) taken back, so that it exerts no net force."""
+    i = first + wp.tid()
+    total = wp.vec3(0.0)
+    for s in range(0, force_sum.shape[0], SLOT_STRIDE_CONST):  # one slot per particle range, in slot order
+        total += force_sum[s]
+    accel[i] = accel[i] - total / float(count)
 
 
 class ForceVorticityConfinement(ForcePlugin):
     """Vorticity confinement (seed: 'Vorticity confinement'): omega = <curl v>, eta = <grad |omega|>,
-    N = eta / |eta|, a += epsilon (N x omega). Amplifies existing vortices, creates none, does not
-    conserve momentum. The XSPH step of the method is the fluid's own `xsph` coefficient (done with
-    the viscosity); scenes using confinement should set `fluid.xsph` (e.g. 0.05..0.1)."""
+    N = eta / |eta|, a += epsilon (N x omega), less its mean over the fluid (conserve_momentum, the
+    default: the published force acts on each particle alone, so it pushes the fluid as a whole).
+    Amplifies existing vortices, creates none. The XSPH step of the method is the fluid's own `xsph`
+    coefficient (done with the viscosity); scenes using confinement should set `fluid.xsph` (e.g. 0.05..0.1)."""
 
     name = "confinement"
     PARAMETERS = (
@@ -68,6 +91,10 @@ class ForceVorticityConfinement(ForcePlugin):
         Param("threshold", "float", 1e-6, 0.0, None, "1/s / m",
               "|eta| below this gives N = 0 (uniform vorticity adds no force); N = 0 also where "
               "|eta| h <= 1e-3 |omega| (relative floor: float32 round-off of a uniform |omega| is ~1e-6 there)"),
+        Param("conserve_momentum", "bool", True,
+              doc="take the fluid's mean confinement acceleration back from every particle, so the force is internal and "
+                  "linear momentum is conserved (measured in the periodic Taylor-Green box over 2 s: |dP| / (M U) 4e-4 "
+                  "with the published force, round-off with this); false: the published per-particle force"),
     )
 
     RELATIVE_THRESHOLD = 1e-3
@@ -80,19 +107,26 @@ class ForceVorticityConfinement(ForcePlugin):
         self.epsilon = float(opt["epsilon"])
         self.threshold = float(opt["threshold"])
         self.relative_threshold = float(opt.get("relative_threshold", self.RELATIVE_THRESHOLD))
+        self.conserve_momentum = bool(opt["conserve_momentum"])
         self.explicit_nu = 0.0
         n, dev = model.fluid_count, model.device
         self.vorticity = wp.zeros(n, dtype=wp.vec3, device=dev)
         """omega_i = <curl v>_i [1/s] of the last `apply` (in the particle order of that step)."""
         self._norm = wp.zeros(n, dtype=float, device=dev)
+        self._force_sum = reduction_array(wp.vec3, dev)
 
     def apply(self, view, state, accel, dt) -> None:
-        """(a) omega = <curl v>; (b) eta = <grad |omega|>, N = eta/|eta|; (c) accel += epsilon (N x omega)."""
+        """(a) omega = <curl v>; (b) eta = <grad |omega|>, N = eta/|eta|; (c) accel += epsilon (N x omega);
+        (d) with conserve_momentum, accel -= the mean of (c) over the fluid particles (one mass: the force
+        (c) exerts on the fluid as a whole is taken back, as an internal force's would be zero)."""
         m = view.model
         n, dev, ctx = m.fluid_count, m.device, view.ctx
         launch_particles(confinement_curl_kernel, n, [ctx, state.position, state.velocity, state.density],
                          [self.vorticity, self._norm], device=dev)
         if self.epsilon != 0.0:
+            once(self._force_sum.zero_)
             launch_particles(confinement_force_kernel, n,
                              [ctx, state.density, self.vorticity, self._norm, self.epsilon, self.threshold, self.relative_threshold],
-                             [accel], device=dev)
+                             [accel, self._force_sum], device=dev, per_range=("force_sum",))
+            if self.conserve_momentum:
+                launch_particles(remove_mean_kernel, n, [self._force_sum, n], [accel], device=dev)
