@@ -6,7 +6,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..params import Param
-from ..parallel import SLOT_STRIDE_CONST, launch_particles, once, reduction_array
+from ..parallel import launch_particles, once
 from ..sph import SPHContext, cubic_grad, curl_velocity, fluid_offset
 from .base import ForcePlugin
 
@@ -58,24 +58,20 @@ def confinement_acceleration(ctx: SPHContext, i: int, density: wp.array(dtype=fl
 @wp.kernel
 def confinement_force_kernel(first: int, ctx: SPHContext, density: wp.array(dtype=float), omega: wp.array(dtype=wp.vec3),
                              omega_norm: wp.array(dtype=float), epsilon: float, threshold: float, relative_threshold: float,
-                             accel: wp.array(dtype=wp.vec3), force_sum: wp.array(dtype=wp.vec3)):
-    """a_i += epsilon (N_i x omega_i) (`confinement_acceleration`), also summed into force_sum[0] (this
-    range's reduction slot)."""
+                             accel: wp.array(dtype=wp.vec3), force: wp.array(dtype=wp.vec3)):
+    """force[i] = epsilon (N_i x omega_i) (`confinement_acceleration`) [m/s^2], added to a_i."""
     i = first + wp.tid()
     a = confinement_acceleration(ctx, i, density, omega, omega_norm, epsilon, threshold, relative_threshold)
     accel[i] = accel[i] + a
-    wp.atomic_add(force_sum, 0, a)
+    force[i] = a
 
 
 @wp.kernel
-def remove_mean_kernel(first: int, force_sum: wp.array(dtype=wp.vec3), count: int, accel: wp.array(dtype=wp.vec3)):
-    """a_i -= (sum of the slots of force_sum) / count [m/s^2]: the mean of an acceleration applied to every
-    fluid particle (one mass) taken back, so that it exerts no net force."""
+def remove_mean_kernel(first: int, total: wp.array(dtype=wp.vec3), count: int, accel: wp.array(dtype=wp.vec3)):
+    """a_i -= total[0] / count [m/s^2]: the mean of an acceleration applied to every fluid particle (one
+    mass) taken back, so that it exerts no net force."""
     i = first + wp.tid()
-    total = wp.vec3(0.0)
-    for s in range(0, force_sum.shape[0], SLOT_STRIDE_CONST):  # one slot per particle range, in slot order
-        total += force_sum[s]
-    accel[i] = accel[i] - total / float(count)
+    accel[i] = accel[i] - total[0] / float(count)
 
 
 class ForceVorticityConfinement(ForcePlugin):
@@ -113,7 +109,8 @@ class ForceVorticityConfinement(ForcePlugin):
         self.vorticity = wp.zeros(n, dtype=wp.vec3, device=dev)
         """omega_i = <curl v>_i [1/s] of the last `apply` (in the particle order of that step)."""
         self._norm = wp.zeros(n, dtype=float, device=dev)
-        self._force_sum = reduction_array(wp.vec3, dev)
+        self._force = wp.zeros(n, dtype=wp.vec3, device=dev)  # epsilon (N_i x omega_i) of the last apply [m/s^2]
+        self._force_total = wp.zeros(1, dtype=wp.vec3, device=dev)  # its sum over the fluid
 
     def apply(self, view, state, accel, dt) -> None:
         """(a) omega = <curl v>; (b) eta = <grad |omega|>, N = eta/|eta|; (c) accel += epsilon (N x omega);
@@ -124,9 +121,10 @@ class ForceVorticityConfinement(ForcePlugin):
         launch_particles(confinement_curl_kernel, n, [ctx, state.position, state.velocity, state.density],
                          [self.vorticity, self._norm], device=dev)
         if self.epsilon != 0.0:
-            once(self._force_sum.zero_)
             launch_particles(confinement_force_kernel, n,
                              [ctx, state.density, self.vorticity, self._norm, self.epsilon, self.threshold, self.relative_threshold],
-                             [accel, self._force_sum], device=dev, per_range=("force_sum",))
+                             [accel, self._force], device=dev)
             if self.conserve_momentum:
-                launch_particles(remove_mean_kernel, n, [self._force_sum, n], [accel], device=dev)
+                # one sum in one order (not per particle range), so the step is the same on any number of threads
+                once(wp.utils.array_sum, self._force, out=self._force_total)
+                launch_particles(remove_mean_kernel, n, [self._force_total, n], [accel], device=dev)
