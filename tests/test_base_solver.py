@@ -53,7 +53,7 @@ def test_linear_momentum_is_conserved_in_a_periodic_box(taylor_green_run, method
     gradients), the standard viscosity and XSPH (pair volume 2 m / (rho_i + rho_j)), the micropolar
     coupling (antisymmetric curl), every pair's forces equal and opposite; vorticity confinement with its
     fluid mean taken back (conserve_momentum, the default). |dP| / (M U) <= 1e-7 over 2 s with viscosity,
-    XSPH and the vorticity method on (float32 round-off; measured 9e-9 .. 2.6e-8)."""
+    XSPH and the vorticity method on (float32 round-off; measured 9e-9 .. 1.9e-8)."""
     extra = ["fluid.xsph=0.02"]
     if method == "micropolar":
         extra += ['fluid.vorticity="micropolar"', "fluid.micropolar.transfer_coefficient=0.002",
@@ -72,7 +72,7 @@ def test_published_confinement_pushes_the_fluid_as_a_whole(taylor_green_run):
     """The control of the test above: the published confinement force epsilon (N_i x omega_i) acts on each
     particle alone (conserve_momentum = false), so the same box drifts, |dP| / (M U) > 1e-5 over 2 s
     (measured 4.1e-4); the momentum-conserving form only takes back the mean, so the flow's energy differs from
-    the published form's by less than 1 % (measured 0.25 %)."""
+    the published form's by less than 1 % (measured 0.5 %)."""
     runs = {}
     for conserve in ("true", "false"):
         extra = ["fluid.xsph=0.02", 'fluid.vorticity="confinement"', "fluid.confinement.epsilon=0.1",

@@ -155,6 +155,38 @@ class ParticleLaunch:
             f.result()
 
 
+ORDERED_SUM_BLOCKS = 256  # partial sums of `ordered_sum` (enough threads for a GPU, few adds on the CPU)
+
+
+@wp.kernel
+def _block_sums_kernel(values: wp.array(dtype=wp.vec3), count: int, partial: wp.array(dtype=wp.vec3)):
+    """partial[b] = the sum of values[b count / B : (b + 1) count / B] in index order (B = partial's length)."""
+    b = wp.tid()
+    blocks = partial.shape[0]
+    s = wp.vec3(0.0)
+    for i in range(b * count // blocks, (b + 1) * count // blocks):
+        s += values[i]
+    partial[b] = s
+
+
+@wp.kernel
+def _partial_total_kernel(partial: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3)):
+    """total[0] = the sum of partial in index order."""
+    s = wp.vec3(0.0)
+    for b in range(partial.shape[0]):
+        s += partial[b]
+    total[0] = s
+
+
+def ordered_sum(values: wp.array, count: int, partial: wp.array, total: wp.array) -> None:
+    """total[0] <- the sum of values[:count] (vec3) in one fixed order, whatever the particle ranges: the same
+    bits on any number of CPU threads (a per-range slot sum is not), with no allocation, so it can be
+    recorded anywhere in a step graph (also in a conditional body on CUDA, where Warp's array_sum may
+    allocate). partial: ORDERED_SUM_BLOCKS vec3 of scratch."""
+    once(wp.launch, _block_sums_kernel, dim=partial.shape[0], inputs=[values, int(count)], outputs=[partial], device=values.device)
+    once(wp.launch, _partial_total_kernel, dim=1, inputs=[partial], outputs=[total], device=values.device)
+
+
 @wp.func
 def slot_sum(a: wp.array(dtype=float), stride: int) -> float:
     """The sum of the slots a[0], a[stride], ... of a per-range reduction array in float32, added in numpy's

@@ -6,7 +6,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..params import Param
-from ..parallel import launch_particles, once
+from ..parallel import ORDERED_SUM_BLOCKS, launch_particles, ordered_sum
 from ..sph import SPHContext, cubic_grad, curl_velocity, fluid_offset
 from .base import ForcePlugin
 
@@ -110,6 +110,7 @@ class ForceVorticityConfinement(ForcePlugin):
         """omega_i = <curl v>_i [1/s] of the last `apply` (in the particle order of that step)."""
         self._norm = wp.zeros(n, dtype=float, device=dev)
         self._force = wp.zeros(n, dtype=wp.vec3, device=dev)  # epsilon (N_i x omega_i) of the last apply [m/s^2]
+        self._force_partial = wp.zeros(ORDERED_SUM_BLOCKS, dtype=wp.vec3, device=dev)
         self._force_total = wp.zeros(1, dtype=wp.vec3, device=dev)  # its sum over the fluid
 
     def apply(self, view, state, accel, dt) -> None:
@@ -125,6 +126,5 @@ class ForceVorticityConfinement(ForcePlugin):
                              [ctx, state.density, self.vorticity, self._norm, self.epsilon, self.threshold, self.relative_threshold],
                              [accel, self._force], device=dev)
             if self.conserve_momentum:
-                # one sum in one order (not per particle range), so the step is the same on any number of threads
-                once(wp.utils.array_sum, self._force, out=self._force_total)
+                ordered_sum(self._force, n, self._force_partial, self._force_total)  # the same bits on any number of threads
                 launch_particles(remove_mean_kernel, n, [self._force_total, n], [accel], device=dev)
