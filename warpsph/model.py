@@ -17,8 +17,7 @@ from .boundary.motion import BoundaryGroup, obstacle_keyframes
 from .boundary.motion_kernel import move_boundary_kernel
 from .boundary.volumes import boundary_volumes
 from .neighbors import any_within
-from .scene.schema import particle_mass
-from .sph import kernel_params
+from .sph import kernel_params, particle_mass
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: half the compile time
 

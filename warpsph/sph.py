@@ -361,6 +361,17 @@ def lattice_kernel_sum(spacing: float, h: float, dimension: int) -> float:
     return float(cubic_w_numpy(r, h, dimension).sum())
 
 
+def particle_mass(rule: str, rest_density: float, spacing: float, h: float, dimension: int) -> float:
+    """The fluid particle mass [kg] (per unit depth in 2D) for rest density rho0 [kg/m^3], spacing 2r [m] and
+    support radius h [m]: rule "rest_lattice" rho0 / sum_k W(x_k) over the start lattice (its interior has rho0
+    exactly), "spacing_volume" rho0 (2r)^d (scene.schema.PARTICLE_MASS_RULES)."""
+    if rule == "rest_lattice":
+        return rest_density / lattice_kernel_sum(spacing, h, dimension)
+    if rule == "spacing_volume":
+        return rest_density * spacing**dimension
+    raise ValueError(f"particle mass rule must be 'rest_lattice' or 'spacing_volume', not {rule!r}")
+
+
 @wp.func
 def step_dt(dt: wp.array(dtype=wp.float64)) -> float:
     """This step's dt [s], kept on the device in float64 (`SolverBase.dt_array`), as the float32 the kernels use."""

@@ -60,19 +60,7 @@ SOLVER = (
 )
 
 PARTICLE_MASS_RULES = ("rest_lattice", "spacing_volume")
-"""fluid.particle_mass: how the particle mass follows from rho0 and the spacing 2r (`particle_mass`)."""
-
-
-def particle_mass(rule: str, rest_density: float, spacing: float, h: float, dimension: int) -> float:
-    """The fluid particle mass [kg] (per unit depth in 2D) of `rule` (PARTICLE_MASS_RULES) for rest density
-    rho0 [kg/m^3], spacing 2r [m] and support radius h [m]."""
-    from ..sph import lattice_kernel_sum
-
-    if rule == "rest_lattice":
-        return rest_density / lattice_kernel_sum(spacing, h, dimension)
-    if rule == "spacing_volume":
-        return rest_density * spacing**dimension
-    raise ValueError(f"particle mass rule must be one of {', '.join(PARTICLE_MASS_RULES)}, not {rule!r}")
+"""fluid.particle_mass: how the particle mass follows from rho0 and the spacing 2r (`sph.particle_mass`)."""
 
 
 MATERIAL = (
